@@ -1,0 +1,266 @@
+"""Experiment files: TOML in, a validated, resolved ``Experiment`` out.
+
+The TOML file is the single source of truth of a sweep. Every key is checked
+(name, type, range) before anything is compiled, and the error names the key.
+
+Sections:
+    [experiment]  name, env, methods, n_runs, n_episodes, chosen_at, seed, dtype
+    [env]         keyword arguments of the benchmark (``jcps.envs.make``)
+    [features]    name, n_components, gamma
+    [algorithm]   n_samples_per_update, covariance_mean, dual_iters
+    [hyper]       defaults of the traced hyperparameters (``runner.Hyper``)
+    [grid]        update_every = [...] (static: one compilation each) and lists of
+                  traced hyperparameters (vmapped; their Cartesian product)
+    [profile.X]   overrides of [experiment] keys for ``--profile X``
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from jcps import runner
+from jcps.envs import ENV_NAMES
+from jcps.features import FEATURE_NAMES, FeatureSpec
+
+
+class ConfigError(ValueError):
+    """A malformed experiment file; the message names the key."""
+
+
+_EXPERIMENT_KEYS = {
+    "name": str,
+    "env": str,
+    "methods": list,
+    "n_runs": int,
+    "n_episodes": int,
+    "chosen_at": int,
+    "seed": int,
+    "dtype": str,
+    "description": str,
+}
+_FEATURE_KEYS = {"name": str, "n_components": int, "gamma": float}
+_ALGORITHM_KEYS = {"n_samples_per_update": int, "covariance_mean": str, "dual_iters": int}
+_HYPER_KEYS = {name: float for name in runner.Hyper._fields}
+_SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A resolved experiment: everything the sweep needs, nothing implicit."""
+
+    name: str
+    env: str
+    env_kwargs: dict[str, Any]
+    methods: tuple[str, ...]
+    n_runs: int
+    n_episodes: int
+    chosen_at: int
+    seed: int
+    dtype: str
+    features: FeatureSpec
+    algorithm: dict[str, Any]
+    hyper: dict[str, float]
+    update_every: tuple[int, ...]
+    grid: dict[str, tuple[float, ...]]  # traced hyperparameters, vmapped
+    profile: str
+    raw: dict[str, Any] = field(repr=False)
+
+    @property
+    def grid_points(self) -> list[dict[str, float]]:
+        """The Cartesian product of the traced grid, in a fixed order."""
+        keys = list(self.grid)
+        return [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*self.grid.values())]
+
+    def static(self, method: str, update_every: int) -> runner.Static:
+        return runner.Static(
+            features=self.features,
+            n_updates=runner.n_updates_for(self.n_episodes, update_every),
+            update_every=update_every,
+            method=method,
+            **self.algorithm,
+        )
+
+    def resolved(self) -> dict[str, Any]:
+        """The resolved configuration as plain data (for the manifest)."""
+        return {
+            "name": self.name,
+            "env": self.env,
+            "env_kwargs": self.env_kwargs,
+            "methods": list(self.methods),
+            "n_runs": self.n_runs,
+            "n_episodes": self.n_episodes,
+            "chosen_at": self.chosen_at,
+            "seed": self.seed,
+            "dtype": self.dtype,
+            "features": {
+                "name": self.features.name,
+                "n_components": self.features.n_components,
+                "gamma": self.features.gamma,
+            },
+            "algorithm": self.algorithm,
+            "hyper": self.hyper,
+            "grid": {"update_every": list(self.update_every)}
+            | {k: list(v) for k, v in self.grid.items()},
+            "profile": self.profile,
+        }
+
+
+def _check_type(where: str, key: str, value: Any, kind: type) -> Any:
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if (kind is int and isinstance(value, bool)) or not isinstance(value, kind):
+        raise ConfigError(
+            f"[{where}] {key} must be of type {kind.__name__}, got {value!r} "
+            f"({type(value).__name__})"
+        )
+    return value
+
+
+def _section(data: dict, where: str, schema: dict[str, type] | None) -> dict:
+    table = data.get(where, {})
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{where}] must be a table, got {table!r}")
+    if schema is None:
+        return dict(table)
+    out = {}
+    for key, value in table.items():
+        if key not in schema:
+            raise ConfigError(f"unknown key [{where}] {key}; known keys: {sorted(schema)}")
+        out[key] = _check_type(where, key, value, schema[key])
+    return out
+
+
+def load(path: str | Path, profile: str | None = None, **overrides) -> Experiment:
+    """Read, validate and resolve an experiment file.
+
+    Args:
+        path: the TOML file.
+        profile: a ``[profile.<name>]`` table whose keys override [experiment].
+        overrides: final overrides of [experiment] keys (``n_runs``, ``n_episodes``,
+            ``chosen_at``), e.g. from the command line; None values are ignored.
+
+    Raises:
+        ConfigError: naming the offending key, before anything is compiled.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"experiment file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path} is not valid TOML: {err}") from None
+    return parse(data, profile=profile, source=str(path), **overrides)
+
+
+def parse(data: dict, profile: str | None = None, source: str = "<toml>", **overrides):
+    """Validate and resolve already-parsed TOML data (see ``load``)."""
+    for key in data:
+        if key not in _SECTIONS:
+            raise ConfigError(f"{source}: unknown section [{key}]; known: {list(_SECTIONS)}")
+    exp = _section(data, "experiment", _EXPERIMENT_KEYS)
+    profiles = _section(data, "profile", None)
+    if profile is not None:
+        if profile not in profiles:
+            raise ConfigError(
+                f"{source}: no [profile.{profile}] table; profiles: {sorted(profiles)}"
+            )
+        exp |= _section(profiles, profile, _EXPERIMENT_KEYS)
+    for key, value in overrides.items():
+        if value is not None:
+            exp[key] = _check_type("command line", key, value, _EXPERIMENT_KEYS[key])
+
+    for key in ("name", "env", "n_runs", "n_episodes"):
+        if key not in exp:
+            raise ConfigError(f"{source}: [experiment] {key} is required")
+    if exp["env"] not in ENV_NAMES:
+        raise ConfigError(f"[experiment] env: unknown environment {exp['env']!r}; {ENV_NAMES}")
+    methods = tuple(exp.get("methods", ["creps"]))
+    for m in methods:
+        if m not in runner.METHODS:
+            raise ConfigError(f"[experiment] methods: unknown method {m!r}; {runner.METHODS}")
+    if not methods:
+        raise ConfigError("[experiment] methods is empty")
+    for key in ("n_runs", "n_episodes"):
+        if exp[key] < 1:
+            raise ConfigError(f"[experiment] {key} must be >= 1, got {exp[key]}")
+    chosen_at = exp.get("chosen_at", exp["n_episodes"])
+    if not 0 < chosen_at <= exp["n_episodes"]:
+        raise ConfigError(
+            f"[experiment] chosen_at must lie in (0, n_episodes={exp['n_episodes']}], "
+            f"got {chosen_at}"
+        )
+    dtype = exp.get("dtype", "float32")
+    if dtype not in ("float32", "float64"):
+        raise ConfigError(f"[experiment] dtype must be 'float32' or 'float64', got {dtype!r}")
+
+    feats = _section(data, "features", _FEATURE_KEYS)
+    if "name" not in feats:
+        raise ConfigError(f"{source}: [features] name is required; one of {FEATURE_NAMES}")
+    env_kwargs = _section(data, "env", None)
+    n_context_dims = env_kwargs.get("n_context_dims", 1)
+    try:
+        spec = FeatureSpec(n_context_dims=n_context_dims, **feats)
+    except ValueError as err:
+        raise ConfigError(f"[features] {err}") from None
+
+    algorithm = _section(data, "algorithm", _ALGORITHM_KEYS)
+    hyper = _section(data, "hyper", _HYPER_KEYS)
+    grid_raw = _section(data, "grid", None)
+    update_every = grid_raw.pop("update_every", [200])
+    if not isinstance(update_every, list):
+        update_every = [update_every]
+    grid: dict[str, tuple[float, ...]] = {}
+    for key, values in grid_raw.items():
+        if key not in _HYPER_KEYS:
+            raise ConfigError(
+                f"unknown key [grid] {key}; grid keys: update_every and {list(_HYPER_KEYS)}"
+            )
+        if not isinstance(values, list):
+            values = [values]
+        grid[key] = tuple(_check_type("grid", key, v, float) for v in values)
+    for key, values in {"update_every": update_every, **grid}.items():
+        if len(values) == 0:
+            raise ConfigError(f"[grid] {key} is empty: nothing to run")
+    for ue in update_every:
+        _check_type("grid", "update_every", ue, int)
+        if ue < 1:
+            raise ConfigError(f"[grid] update_every must be >= 1, got {ue}")
+        if chosen_at % ue != 0:
+            raise ConfigError(
+                f"[experiment] chosen_at={chosen_at} is not a multiple of update_every={ue}"
+            )
+    # Traced values: validate every grid point now (runner.check_hyper names the key).
+    for point in [{}] + [dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())]:
+        try:
+            runner.check_hyper(runner.Hyper(**(hyper | point)))
+        except ValueError as err:
+            raise ConfigError(f"[hyper]/[grid] {err}") from None
+    experiment = Experiment(
+        name=exp["name"],
+        env=exp["env"],
+        env_kwargs=env_kwargs,
+        methods=methods,
+        n_runs=exp["n_runs"],
+        n_episodes=exp["n_episodes"],
+        chosen_at=chosen_at,
+        seed=exp.get("seed", 0),
+        dtype=dtype,
+        features=spec,
+        algorithm=algorithm,
+        hyper=hyper,
+        update_every=tuple(update_every),
+        grid=grid,
+        profile=profile or "default",
+        raw=data,
+    )
+    for method in methods:  # Static's own checks (counts, names)
+        for ue in update_every:
+            try:
+                experiment.static(method, ue)
+            except ValueError as err:
+                raise ConfigError(f"[algorithm] {err}") from None
+    return experiment

@@ -1,0 +1,162 @@
+"""C-REPS: contextual relative entropy policy search (Kupcsik et al. 2013; SPEC §2).
+
+Dual (SPEC §2), minimised over η ≥ η_min and ν ∈ R^F:
+
+    g(η, ν) = η ε + νᵀ φ̄ + η log( (1/n) Σ_i exp((R_i − νᵀφ_i)/η) )
+
+with sample weights d = softmax((R − Φν)/η) at the optimum. Samples may be masked
+(mask_i = 0 drops sample i), so that every training set has a static shape.
+
+Solver: g depends on ν only through Φν and on R only up to R → c R + c0 + Φβ
+(η scales with c, ν shifts by β and scales with c, g only shifts), so jcps solves
+an equivalent, well-conditioned problem: Φ replaced by an orthonormal basis ψ of
+its span, R by its least-squares residual on ψ, standardised. That makes one fixed
+budget fit every reward scale (1e-3 … 1e4) and keeps float32 accurate once a
+converging policy's rewards are almost explained by the context. Then damped
+Newton on (t, ν') with η = η_min + exp(t): the small (F + 1)² Hessian is made
+positive definite by taking absolute eigenvalues, and the step is the first of a
+fixed set of halvings that satisfies Armijo's rule. A fixed number of iterations
+and of step sizes: no data-dependent loop, so it vmaps without stragglers.
+
+Example:
+    >>> import jax, jax.numpy as jnp
+    >>> R = jax.random.normal(jax.random.key(0), (50,))
+    >>> phi = jnp.ones((50, 1))
+    >>> sol, info = solve_dual(R, phi, jnp.ones(50, bool), epsilon=0.5)
+    >>> bool(abs(info.kl - 0.5) < 1e-3)
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+ETA_START = 1.0  # in standardised reward units
+N_LINESEARCH = 24  # step sizes 1, 1/2, ..., 2^-23
+
+
+class DualSolution(NamedTuple):
+    eta: Float[Array, ""]  # temperature, in the rewards' units
+    nu: Float[Array, " F"]  # baseline parameters, in the rewards' units
+    d: Float[Array, " n"]  # sample weights (0 where masked), Σ d = 1
+
+
+class DualInfo(NamedTuple):
+    residual: Float[Array, ""]  # KKT residual of the standardised dual
+    n_iter: Float[Array, ""]  # Newton iterations that still moved the point
+    kl: Float[Array, ""]  # Σ d_i log(n d_i), the sample KL; ≈ ε unless η at its bound
+    dual_value: Float[Array, ""]  # g(η, ν) in the rewards' units
+    eta_at_bound: Bool[Array, ""]
+
+
+def dual(eta, nu, R, phi, mask, epsilon):
+    """g(η, ν) of SPEC §2 over the unmasked samples."""
+    n = jnp.sum(mask).astype(R.dtype)
+    A = R - phi @ nu
+    lse = jax.nn.logsumexp(jnp.where(mask, A / eta, -jnp.inf))
+    phi_bar = jnp.sum(jnp.where(mask[:, None], phi, 0.0), axis=0) / n
+    return eta * epsilon + nu @ phi_bar + eta * (lse - jnp.log(n))
+
+
+def weights(eta, nu, R, phi, mask):
+    """d = softmax((R − Φν)/η) over the unmasked samples (zero where masked)."""
+    A = R - phi @ nu
+    return jax.nn.softmax(jnp.where(mask, A / eta, -jnp.inf))
+
+
+def solve_dual(
+    R: Float[Array, " n"],
+    phi: Float[Array, "n F"],
+    mask: Bool[Array, " n"],
+    epsilon,
+    eta_min=1e-8,
+    n_iter: int = 40,
+) -> tuple[DualSolution, DualInfo]:
+    """Minimise the C-REPS dual with a fixed budget of ``n_iter`` Newton steps.
+
+    Args:
+        R: rewards of the training samples.
+        phi: their context features.
+        mask: which samples are in the training set (at least one).
+        epsilon: the KL bound ε > 0.
+        eta_min: lower bound of η, in the rewards' units.
+        n_iter: Newton iterations (static).
+
+    Returns:
+        ``(DualSolution, DualInfo)``; never raises inside jit.
+    """
+    dtype = R.dtype
+    n = jnp.sum(mask).astype(dtype)
+    # g depends on ν only through Φν, so any basis of span(Φ) gives the same weights:
+    # an orthonormal one (thin SVD of the masked Φ, scaled to ψᵀψ = n I) keeps the
+    # Newton system well conditioned (raw quadratic features are nearly collinear).
+    phi_m = jnp.where(mask[:, None], phi, 0.0)
+    U, S, Vt = jnp.linalg.svd(phi_m, full_matrices=False)
+    keep = S > 1e-6 * S[0]
+    psi = jnp.where(keep, U * jnp.sqrt(n), 0.0)
+    # R → R − m − ψc (the least-squares baseline) is the exact shift ν → ν − c of
+    # the dual; it removes the context-dependent part of the rewards, which a
+    # converging policy makes much larger than the exploration-induced part, so the
+    # float32 softmax sees the part that matters. Then standardise (η, ν scale).
+    R_m = jnp.where(mask, R, 0.0)
+    m = jnp.sum(R_m) / n
+    c = psi.T @ jnp.where(mask, R - m, 0.0) / n
+    e = jnp.where(mask, R - m - psi @ c, 0.0)
+    e_std = jnp.sqrt(jnp.sum(e**2) / n)
+    # Rewards that the features explain exactly: any η gives uniform weights.
+    tiny = 1e-12 * (1.0 + jnp.max(jnp.abs(R_m)))
+    scale = jnp.where(e_std > tiny, e_std, 1.0)
+    Rz = e / scale
+    eta_lo = eta_min / scale
+
+    def objective(x):
+        return dual(eta_lo + jnp.exp(x[0]), x[1:], Rz, psi, mask, epsilon)
+
+    hess_fn = jax.hessian(objective)
+    steps = 0.5 ** jnp.arange(N_LINESEARCH, dtype=dtype)
+
+    def newton(x, _):
+        f0, g = jax.value_and_grad(objective)(x)
+        evals, evecs = jnp.linalg.eigh(hess_fn(x))
+        floor = 1e-10 * (1.0 + jnp.max(jnp.abs(evals)))
+        direction = -evecs @ ((evecs.T @ g) / jnp.maximum(jnp.abs(evals), floor))
+        trial = x[None, :] + steps[:, None] * direction[None, :]
+        f_trial = jax.vmap(objective)(trial)
+        armijo = f_trial <= f0 + 1e-4 * steps * (g @ direction)
+        ok = armijo & jnp.isfinite(f_trial)
+        k = jnp.argmax(ok)
+        moved = jnp.any(ok) & (jnp.max(jnp.abs(steps[k] * direction)) > 1e-14)
+        x_new = jnp.where(moved, trial[k], x)
+        return x_new, moved
+
+    x0 = jnp.concatenate(
+        [jnp.log(jnp.asarray([ETA_START], dtype) - eta_lo), jnp.zeros(psi.shape[1], dtype)]
+    )
+    x, moved = jax.lax.scan(newton, x0, None, length=n_iter)
+
+    eta_z = eta_lo + jnp.exp(x[0])
+    nu_z = x[1:]
+    # KKT residual in (η, ν): the η-part only counts a push away from the bound.
+    g_eta, g_nu = jax.grad(dual, argnums=(0, 1))(eta_z, nu_z, Rz, psi, mask, epsilon)
+    at_bound = eta_z <= 2.0 * eta_lo + 1e-12
+    g_eta = jnp.where(at_bound, jnp.minimum(g_eta, 0.0), g_eta)
+    residual = jnp.maximum(jnp.abs(g_eta), jnp.max(jnp.abs(g_nu)))
+
+    d = weights(eta_z, nu_z, Rz, psi, mask)
+    kl = jnp.sum(jnp.where(d > 0, d * jnp.log(jnp.where(d > 0, n * d, 1.0)), 0.0))
+    # Back to the rewards' units: Φν = ψ(c + scale ν'), with Φ = U S Vᵀ and ψ = U √n.
+    eta = eta_z * scale
+    coef = jnp.where(keep, (c + scale * nu_z) * jnp.sqrt(n) / jnp.where(keep, S, 1.0), 0.0)
+    nu = Vt.T @ coef
+    info = DualInfo(
+        residual=residual,
+        n_iter=jnp.sum(moved).astype(dtype),
+        kl=kl,
+        dual_value=dual(eta, nu, R, phi, mask, epsilon),
+        eta_at_bound=at_bound,
+    )
+    return DualSolution(eta, nu, d), info

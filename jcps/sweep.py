@@ -1,0 +1,253 @@
+"""Grid sweeps: ``python -m jcps.sweep EXPERIMENT.toml [options]``.
+
+For each method and each ``update_every`` (what changes shapes: one compilation
+each) the sweep runs one jitted, vmapped ``run`` over every (grid point, seed)
+pair at once. Seeds are ``split(key(seed), n_runs)`` at every grid point: common
+random numbers, so configurations are compared on the same randomness. The batch
+of runs is sharded over all local devices (``jax.sharding``). Results go to one
+folder (see ``jcps.results``), written atomically; ``--resume`` skips finished
+configurations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from jcps import config, results
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).parent,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+        ).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("jax", "jaxlib", "numpy", "scipy", "scikit-learn", "optax", "mujoco", "mujoco-mjx"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
+    """What determines one configuration's arrays (not the profile's name)."""
+    payload = exp.resolved() | {"method": method, "update_every": update_every}
+    payload.pop("profile")
+    payload.pop("chosen_at")
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _landscape(env, jax, jnp):
+    """Reward over (s, a) and the best action per context, for 1-D by 1-D tasks."""
+    s = np.linspace(env.context_low[0], env.context_high[0], 201)
+    a = np.linspace(env.action_low[0], env.action_high[0], 801)
+    S, A = np.meshgrid(s, a, indexing="ij")
+    r = jax.vmap(env.reward_fn)(jnp.asarray(S.reshape(-1, 1)), jnp.asarray(A.reshape(-1, 1)))
+    r = np.asarray(r).reshape(S.shape)
+    return dict(s=s, a=a, reward=r, a_best=a[np.argmax(r, axis=1)])
+
+
+def run_experiment(
+    exp: config.Experiment,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Run every configuration of ``exp`` and write the results folder ``out``.
+
+    Returns:
+        The results folder.
+    """
+    import jax
+
+    if exp.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    from tqdm.auto import tqdm
+
+    from jcps import envs, runner
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = envs.make(exp.env, **exp.env_kwargs)
+    dtype = jnp.dtype(exp.dtype)
+    points = exp.grid_points
+    G, R = len(points), exp.n_runs
+
+    devices = jax.devices()
+    n_dev = len(devices)
+    batch = G * R
+    padded = -(-batch // n_dev) * n_dev
+    sharding = NamedSharding(Mesh(np.array(devices), ("runs",)), PartitionSpec("runs"))
+
+    def batched(values):  # [G] per grid point -> [padded] per run
+        v = np.repeat(np.asarray(values, dtype=dtype), R)
+        return np.concatenate([v, np.full(padded - batch, v[-1], dtype)])
+
+    hyper = runner.Hyper(
+        **{
+            name: batched([p.get(name, exp.hyper.get(name, default)) for p in points])
+            for name, default in runner.Hyper._field_defaults.items()
+        }
+    )
+    seed_keys = jax.random.split(jax.random.key(exp.seed), R)
+    keys = jnp.concatenate([jnp.tile(seed_keys, G), seed_keys[: padded - batch]])
+    hyper = jax.device_put(hyper, sharding)
+    keys = jax.device_put(keys, sharding)
+
+    manifest_path = out / "manifest.json"
+    manifest = {
+        "config": exp.resolved(),
+        "git_commit": _git_commit(),
+        "versions": _versions(),
+        "device": {
+            "platform": devices[0].platform,
+            "kind": devices[0].device_kind,
+            "count": n_dev,
+            "host": platform.node(),
+        },
+        "configurations": {},
+    }
+    if resume and manifest_path.exists():
+        manifest["configurations"] = results.load_json(manifest_path).get("configurations", {})
+
+    todo = [(m, ue) for m in exp.methods for ue in exp.update_every]
+    bar = tqdm(todo, desc=exp.name, unit="config", disable=not progress, file=sys.stderr)
+    for method, ue in bar:
+        name = results.config_file(method, ue)
+        digest = _config_hash(exp, method, ue)
+        path = out / name
+        if resume and path.exists():
+            stored = results.load_npz(path).get("config_hash")
+            if stored is not None and str(stored) == digest:
+                bar.set_postfix_str(f"{name}: done earlier, skipped")
+                continue
+        bar.set_postfix_str(f"{name}: compiling")
+        static = exp.static(method, ue)
+        run = jax.jit(jax.vmap(runner.make_run(static, env)))
+        t0 = time.perf_counter()
+        compiled = run.lower(hyper, keys).compile()
+        t1 = time.perf_counter()
+        bar.set_postfix_str(f"{name}: running {batch} runs x {static.n_episodes} episodes")
+        state, metrics = compiled(hyper, keys)
+        metrics = jax.block_until_ready(metrics)
+        t2 = time.perf_counter()
+
+        def grid_shape(x):
+            x = np.asarray(x)[:batch]
+            return x.reshape((G, R) + x.shape[1:])
+
+        arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
+        arrays |= {
+            "W": grid_shape(state.policy.W),
+            "Sigma": grid_shape(state.policy.Sigma),
+            "episodes": runner.episodes(static),
+            "config_hash": np.array(digest),
+        }
+        arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
+        results.save_npz(path, **arrays)
+        n_eps = batch * static.n_episodes
+        manifest["configurations"][name] = {
+            "method": method,
+            "update_every": ue,
+            "compile_time_s": t1 - t0,
+            "run_time_s": t2 - t1,
+            "episodes_per_s": n_eps / (t2 - t1),
+            "n_runs_total": batch,
+        }
+        bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
+        results.save_json(manifest_path, manifest)
+
+    if env.n_context_dims == 1 and env.n_action_dims == 1:
+        results.save_npz(out / "landscape.npz", **_landscape(env, jax, jnp))
+    results.save_json(manifest_path, manifest)
+    manifest, runs = results.load_runs(out)
+    rows = results.summarise(manifest, runs)
+    results.save_csv(out / "summary.csv", rows)
+    if progress:
+        print_summary(manifest, rows)
+    return out
+
+
+def print_summary(manifest: dict, rows: list[dict]) -> None:
+    """The best configuration per method, with quartiles and throughput."""
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    print(f"\n{manifest['config']['name']}: best configuration per method (chosen at "
+          f"episode {manifest['config']['chosen_at']})")
+    head = f"{'method':8} {'update_every':>12} " + " ".join(f"{k:>8}" for k in traced)
+    print(head + f" {'median@chosen':>14} {'final q25/median/q75':>26} {'episodes/s':>12}")
+    for method in manifest["config"]["methods"]:
+        best = [r for r in rows if r["method"] == method and r["best"]]
+        if not best:
+            continue
+        r = best[0]
+        conf = manifest["configurations"].get(results.config_file(method, r["update_every"]), {})
+        quart = f"{r['final_q25']:.3g}/{r['final_median']:.3g}/{r['final_q75']:.3g}"
+        print(
+            f"{method:8} {r['update_every']:>12} "
+            + " ".join(f"{r[k]:>8.3g}" for k in traced)
+            + f" {r['chosen_median']:>14.4g} {quart:>26} {conf.get('episodes_per_s', 0):>12,.0f}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m jcps.sweep",
+        description="Run the grid search of an experiment file (vmapped over seeds and "
+        "traced hyperparameters, one compilation per shape) and write a results folder.",
+    )
+    parser.add_argument("experiment", help="the experiment's TOML file")
+    parser.add_argument("--profile", help="a [profile.X] table of the file (quick, paper, ...)")
+    parser.add_argument("--runs", type=int, help="override [experiment] n_runs")
+    parser.add_argument("--episodes", type=int, help="override [experiment] n_episodes")
+    parser.add_argument("--chosen-at", type=int, help="override [experiment] chosen_at")
+    parser.add_argument("--out", help="results folder (default results/<name>)")
+    parser.add_argument("--resume", action="store_true", help="skip finished configurations")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    args = parser.parse_args(argv)
+    try:
+        exp = config.load(
+            args.experiment,
+            profile=args.profile,
+            n_runs=args.runs,
+            n_episodes=args.episodes,
+            chosen_at=args.chosen_at,
+        )
+    except config.ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("results") / exp.name
+    run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
