@@ -73,7 +73,9 @@ class Experiment:
     def grid_points(self) -> list[dict[str, float]]:
         """The Cartesian product of the traced grid, in a fixed order."""
         keys = list(self.grid)
-        return [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*self.grid.values())]
+        return [
+            dict(zip(keys, vals, strict=True)) for vals in itertools.product(*self.grid.values())
+        ]
 
     def static(self, method: str, update_every: int) -> runner.Static:
         return runner.Static(
@@ -234,7 +236,9 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
                 f"[experiment] chosen_at={chosen_at} is not a multiple of update_every={ue}"
             )
     # Traced values: validate every grid point now (runner.check_hyper names the key).
-    for point in [{}] + [dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())]:
+    for point in [{}] + [
+        dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())
+    ]:
         try:
             runner.check_hyper(runner.Hyper(**(hyper | point)))
         except ValueError as err:

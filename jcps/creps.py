@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 ETA_START = 1.0  # in standardised reward units
-N_LINESEARCH = 24  # step sizes 1, 1/2, ..., 2^-23
+N_LINESEARCH = 16  # step sizes 1, 1/2, ..., 2^-15
 
 
 class DualSolution(NamedTuple):
@@ -74,7 +74,7 @@ def solve_dual(
     mask: Bool[Array, " n"],
     epsilon,
     eta_min=1e-8,
-    n_iter: int = 40,
+    n_iter: int = 20,
 ) -> tuple[DualSolution, DualInfo]:
     """Minimise the C-REPS dual with a fixed budget of ``n_iter`` Newton steps.
 
@@ -116,12 +116,37 @@ def solve_dual(
     def objective(x):
         return dual(eta_lo + jnp.exp(x[0]), x[1:], Rz, psi, mask, epsilon)
 
-    hess_fn = jax.hessian(objective)
+    def derivatives(x):
+        """Value, gradient and Hessian in (t, ν') from one pass (SPEC §2's gradient).
+
+        With u_i = (A_i/η, ψ_i) and d the weights, ∇²_(η,ν) g = Cov_d(u) / η; the
+        chain rule through η = η_lo + eᵗ adds g_η eᵗ to the (t, t) entry.
+        """
+        et = jnp.exp(x[0])
+        eta, nu = eta_lo + et, x[1:]
+        A = jnp.where(mask, Rz - psi @ nu, 0.0)
+        logits = jnp.where(mask, A / eta, -jnp.inf)
+        lse = jax.nn.logsumexp(logits)
+        d = jnp.exp(logits - lse)
+        psi_bar = jnp.sum(jnp.where(mask[:, None], psi, 0.0), axis=0) / n
+        lme = lse - jnp.log(n)
+        value = eta * epsilon + nu @ psi_bar + eta * lme
+        u = jnp.concatenate([(A / eta)[:, None], psi], axis=1)
+        u_mean = d @ u
+        g_eta = epsilon + lme - u_mean[0]
+        grad = jnp.concatenate([(g_eta * et)[None], psi_bar - u_mean[1:]])
+        centred = u - u_mean
+        H = (centred * d[:, None]).T @ centred / eta
+        J = jnp.concatenate([et[None], jnp.ones_like(nu)])
+        H = H * J[:, None] * J[None, :]
+        H = H.at[0, 0].add(g_eta * et)
+        return value, grad, H
+
     steps = 0.5 ** jnp.arange(N_LINESEARCH, dtype=dtype)
 
     def newton(x, _):
-        f0, g = jax.value_and_grad(objective)(x)
-        evals, evecs = jnp.linalg.eigh(hess_fn(x))
+        f0, g, H = derivatives(x)
+        evals, evecs = jnp.linalg.eigh(H)
         floor = 1e-10 * (1.0 + jnp.max(jnp.abs(evals)))
         direction = -evecs @ ((evecs.T @ g) / jnp.maximum(jnp.abs(evals), floor))
         trial = x[None, :] + steps[:, None] * direction[None, :]

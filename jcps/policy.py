@@ -76,7 +76,12 @@ def fit(
     if covariance_mean not in ("old", "new"):
         raise ValueError(f"covariance_mean must be 'old' or 'new', got {covariance_mean!r}")
     n_features = phi.shape[1]
-    A = (phi * d[:, None]).T @ phi + ridge * jnp.eye(n_features, dtype=phi.dtype)
+    A = (phi * d[:, None]).T @ phi
+    # A rank-deficient ΦᵀDΦ (weights on fewer than F samples) with a tiny ridge
+    # would make Cholesky fail; a jitter of machine epsilon relative to its trace
+    # keeps it factorable and changes nothing measurable.
+    jitter = jnp.finfo(phi.dtype).eps * jnp.trace(A) / n_features
+    A = A + (ridge + jitter) * jnp.eye(n_features, dtype=phi.dtype)
     B = (phi * d[:, None]).T @ theta
     cho = jax.scipy.linalg.cho_factor(A)
     W = jax.scipy.linalg.cho_solve(cho, B).T

@@ -56,7 +56,7 @@ class Static:
     n_samples_per_update: int = 200
     method: str = "creps"
     covariance_mean: str = "old"
-    dual_iters: int = 40
+    dual_iters: int = 20
 
     def __post_init__(self):
         for name in ("n_updates", "update_every", "n_samples_per_update", "dual_iters"):
@@ -188,14 +188,14 @@ def make_run(static: Static, env: Env):
             r = jax.vmap(env.reward_fn)(s_raw, theta)
             h = state.history
             h = History(
-                jax.lax.dynamic_update_slice(h.s, u, (h.n, 0)),
-                jax.lax.dynamic_update_slice(h.theta, theta, (h.n, 0)),
+                jax.lax.dynamic_update_slice(h.s, u, (h.n, jnp.int32(0))),
+                jax.lax.dynamic_update_slice(h.theta, theta, (h.n, jnp.int32(0))),
                 jax.lax.dynamic_update_slice(h.r, r, (h.n,)),
                 h.n + ue,
             )
             # C-REPS training set: the last N_upd samples (a sliding window).
             start = jnp.maximum(h.n - n_upd, 0)
-            idx = start + jnp.arange(n_upd)
+            idx = start + jnp.arange(n_upd, dtype=jnp.int32)
             s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
             mask = (idx < h.n) & jnp.isfinite(r_t)
             r_t = jnp.where(mask, r_t, 0.0)

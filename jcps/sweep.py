@@ -163,7 +163,7 @@ def run_experiment(
 
         def grid_shape(x):
             x = np.asarray(x)[:batch]
-            return x.reshape((G, R) + x.shape[1:])
+            return x.reshape((G, R, *x.shape[1:]))
 
         arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
         arrays |= {
@@ -200,8 +200,10 @@ def run_experiment(
 def print_summary(manifest: dict, rows: list[dict]) -> None:
     """The best configuration per method, with quartiles and throughput."""
     traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
-    print(f"\n{manifest['config']['name']}: best configuration per method (chosen at "
-          f"episode {manifest['config']['chosen_at']})")
+    print(
+        f"\n{manifest['config']['name']}: best configuration per method (chosen at "
+        f"episode {manifest['config']['chosen_at']})"
+    )
     head = f"{'method':8} {'update_every':>12} " + " ".join(f"{k:>8}" for k in traced)
     print(head + f" {'median@chosen':>14} {'final q25/median/q75':>26} {'episodes/s':>12}")
     for method in manifest["config"]["methods"]:

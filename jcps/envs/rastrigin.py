@@ -109,7 +109,10 @@ def make(
 ) -> Env:
     """The contextual Rastrigin as an ``Env`` (test grid: 51 points in 1-D, 11^M else)."""
     params = make_params(seed, n_context_dims, n_action_dims)
-    p = RastriginParams(*(jnp.asarray(x) for x in params))
+
+    def reward_fn(s, a):  # the parameters follow the caller's dtype
+        return reward(RastriginParams(*(jnp.asarray(x, s.dtype) for x in params)), s, a)
+
     M = n_context_dims
     n_test = n_test or (51 if M == 1 else 11)
     axis = np.linspace(-CONTEXT_LIMIT, CONTEXT_LIMIT, n_test)
@@ -124,6 +127,6 @@ def make(
         initial_mean=np.zeros(n_action_dims),
         test_contexts=test_contexts,
         test_optimum=test_optimum,
-        reward_fn=lambda s, a: reward(p, s, a),
+        reward_fn=reward_fn,
         params=params,
     )

@@ -1,0 +1,112 @@
+"""``make bench``: jcps against the NumPy/SciPy reference loop, measured in one run.
+
+Prints a table of episodes per second and the ratio. The machine is noisy, so
+only the ratio of two numbers measured side by side here means anything;
+absolute times count only on a named GPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from benchmarks import reference
+from jcps import envs, runner
+from jcps.features import FeatureSpec
+
+
+def bench_reference(n_episodes: int, update_every: int) -> dict:
+    """(a) C-REPS one episode at a time in NumPy/SciPy, one run (the authors' style)."""
+    env = envs.make("rastrigin")
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    reference.creps_loop(
+        lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a),
+        n_episodes,
+        update_every,
+        epsilon=1.0,
+        rng=rng,
+    )
+    dt = time.perf_counter() - t0
+    return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
+
+
+def bench_jcps(n_runs: int, n_episodes: int, update_every: int) -> dict:
+    """(b) jcps: n_runs seeds vmapped in one jitted run."""
+    env = envs.make("rastrigin")
+    static = runner.Static(
+        FeatureSpec("quadratic", 1),
+        n_updates=runner.n_updates_for(n_episodes, update_every),
+        update_every=update_every,
+    )
+    run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
+    keys = jax.random.split(jax.random.key(0), n_runs)
+    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
+    t0 = time.perf_counter()
+    compiled = run.lower(hyper, keys).compile()
+    t_compile = time.perf_counter() - t0
+    jax.block_until_ready(compiled(hyper, keys))  # warm-up
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(hyper, keys))
+        times.append(time.perf_counter() - t0)
+    dt = float(np.median(times))
+    total = n_runs * static.n_episodes
+    return {
+        "runs": n_runs,
+        "episodes": total,
+        "seconds": dt,
+        "compile_s": t_compile,
+        "episodes_per_s": total / dt,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__)
+    parser.add_argument("--ref-episodes", type=int, default=2000)
+    parser.add_argument("--runs", type=int, default=50)
+    parser.add_argument("--episodes", type=int, default=10000)
+    parser.add_argument("--update-every", type=int, default=200)
+    parser.add_argument("--out", default=None, help="also write the numbers as JSON here")
+    args = parser.parse_args(argv)
+    device = jax.devices()[0]
+    print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
+    ref = bench_reference(args.ref_episodes, args.update_every)
+    ours = bench_jcps(args.runs, args.episodes, args.update_every)
+    ratio = ours["episodes_per_s"] / ref["episodes_per_s"]
+    print(
+        "\nC-REPS on the contextual Rastrigin (update every "
+        f"{args.update_every}, N_upd = 200, eps = 1)"
+    )
+    print(f"{'implementation':44} {'runs':>5} {'episodes':>10} {'s':>8} {'episodes/s':>12}")
+    print(
+        f"{'(a) NumPy/SciPy loop, one episode at a time':44} {1:>5} {ref['episodes']:>10} "
+        f"{ref['seconds']:>8.2f} {ref['episodes_per_s']:>12,.0f}"
+    )
+    print(
+        f"{'(b) jcps, seeds vmapped, one jit':44} {ours['runs']:>5} {ours['episodes']:>10} "
+        f"{ours['seconds']:>8.2f} {ours['episodes_per_s']:>12,.0f}"
+    )
+    print(
+        f"ratio (b)/(a): {ratio:,.0f}x   (jcps compile time {ours['compile_s']:.1f} s, "
+        "not in the ratio)"
+    )
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(
+            json.dumps(
+                {"device": str(device), "reference": ref, "jcps": ours, "ratio": ratio}, indent=2
+            )
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

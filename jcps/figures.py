@@ -1,0 +1,137 @@
+"""Figures from stored results: ``python -m jcps.figures RESULTS_DIR [...] --out DIR``.
+
+Reads only the results format (``jcps.results``); never imports JAX and never
+reruns anything. Each figure is written as PNG and PDF. Figures drawn from a
+reduced profile say so in their title.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from jcps import results
+
+LABELS = {"creps": "C-REPS", "acreps": "aC-REPS"}
+COLORS = {"creps": "tab:blue", "acreps": "tab:orange"}
+
+plt.rcParams.update({"figure.dpi": 120, "savefig.bbox": "tight", "font.size": 9})
+
+
+def _save(fig, out: Path, stem: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext in ("png", "pdf"):
+        p = out / f"{stem}.{ext}"
+        fig.savefig(p)
+        paths.append(p)
+    plt.close(fig)
+    return paths
+
+
+def _scale_note(manifest: dict) -> str:
+    cfg = manifest["config"]
+    note = f"{cfg['n_runs']} runs × {cfg['n_episodes']:,} episodes"
+    if cfg.get("profile") not in ("paper", "default"):
+        note += f" — reduced '{cfg['profile']}' profile, not the paper's scale"
+    return note
+
+
+def landscape(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 2(a): the contextual objective over (s, a) with the optimal policy."""
+    data = results.load_npz(Path(folder) / "landscape.npz")
+    fig, ax = plt.subplots(figsize=(4.2, 3.4))
+    mesh = ax.pcolormesh(data["s"], data["a"], data["reward"].T, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="reward r(a, s)")
+    ax.plot(data["s"], data["a_best"], color="white", lw=1.5, label="optimal policy π*(s)")
+    ax.set_xlabel("context s")
+    ax.set_ylabel("action a")
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
+    ax.set_title("Contextual Rastrigin")
+    return _save(fig, out, stem)
+
+
+def learning_curves(
+    folder: Path, out: Path, stem: str, title: str, best_run: bool = False, logy: bool = True
+) -> list[Path]:
+    """Quartiles (25/50/75 %) of the test error over runs, best configuration per method."""
+    manifest, runs = results.load_runs(folder)
+    rows = results.summarise(manifest, runs)
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    fig, ax = plt.subplots(figsize=(4.6, 3.2))
+    for method in manifest["config"]["methods"]:
+        if not any(r["method"] == method for r in rows):
+            continue
+        best = results.best_configuration(rows, method)
+        arr = runs[(method, best["update_every"])]
+        g = next(
+            i
+            for i in range(arr["test_error"].shape[0])
+            if all(float(arr[k][i]) == best[k] for k in traced)
+        )
+        err = arr["test_error"][g]
+        ep = arr["episodes"]
+        q25, q50, q75 = np.percentile(err, [25, 50, 75], axis=0)
+        conf = ", ".join(
+            [f"update every {best['update_every']}"]
+            + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
+        )
+        c = COLORS.get(method)
+        ax.plot(ep, q50, color=c, lw=1.6, label=f"{LABELS.get(method, method)} ({conf})")
+        ax.plot(ep, q25, color=c, lw=0.8)
+        ax.plot(ep, q75, color=c, lw=0.8)
+        ax.fill_between(ep, q25, q75, color=c, alpha=0.15, lw=0)
+        if best_run:
+            i_best = int(np.argmin(err[:, -1]))
+            ax.plot(ep, err[i_best], color=c, lw=1.0, ls="--")
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel("episodes")
+    ax.set_ylabel("test error  V(s) − r(π(s), s)")
+    ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=8)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both", lw=0.4)
+    return _save(fig, out, stem)
+
+
+def draw_all(results_root: Path, out: Path) -> list[Path]:
+    """Every figure whose results exist under ``results_root``."""
+    results_root = Path(results_root)
+    made: list[Path] = []
+    rastrigin = results_root / "rastrigin"
+    if (rastrigin / "landscape.npz").exists():
+        made += landscape(rastrigin, out, "fig2a_rastrigin_landscape")
+    if (rastrigin / "manifest.json").exists():
+        made += learning_curves(
+            rastrigin, out, "fig2b_rastrigin_learning_curves", "Contextual Rastrigin"
+        )
+    return made
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m jcps.figures",
+        description="Draw every figure from stored results (no recomputation).",
+    )
+    parser.add_argument("results", nargs="?", default="results", help="root of results folders")
+    parser.add_argument("--out", default=None, help="figure folder (default RESULTS/figures)")
+    args = parser.parse_args(argv)
+    out = Path(args.out) if args.out else Path(args.results) / "figures"
+    made = draw_all(Path(args.results), out)
+    if not made:
+        print(f"no results found under {args.results}", file=sys.stderr)
+        return 1
+    for p in made:
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

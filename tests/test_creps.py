@@ -1,0 +1,97 @@
+"""C-REPS dual against SciPy's L-BFGS-B (benchmarks.reference), and its invariants."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmarks import reference
+from jcps import creps
+
+
+def problem(seed, n, F, scale):
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(size=(n, F - 1))
+    phi = np.concatenate([np.ones((n, 1)), u], axis=1)
+    R = scale * (rng.normal(size=n) + 2.0 * u.sum(1) + 3.0)
+    return R, phi
+
+
+solve = jax.jit(creps.solve_dual, static_argnames="n_iter")
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+@pytest.mark.parametrize(("n", "F"), [(20, 1), (200, 3), (200, 11), (500, 6)])
+@pytest.mark.parametrize("epsilon", [0.1, 1.0])
+def test_dual_matches_lbfgsb(scale, n, F, epsilon):
+    R, phi = problem(n * F, n, F, scale)
+    eta_ref, _, d_ref, g_ref = reference.solve_creps_dual(R, phi, epsilon)
+    sol, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(n, bool), epsilon)
+    # jcps works in standardised units, where it converges to ~1e-12; L-BFGS-B in
+    # raw units stops earlier at extreme scales, so jcps may only be *lower*.
+    tol = 1e-9 * (abs(g_ref) + scale)
+    assert float(info.dual_value) <= g_ref + tol
+    assert float(info.residual) < 1e-8
+    d = np.asarray(sol.d)
+    # Weights agree to what the reference's own accuracy allows (tight at scale 1).
+    assert np.abs(d - d_ref).max() < (1e-6 if scale == 1.0 else 1e-3)
+    assert float(sol.eta) == pytest.approx(eta_ref, rel=1e-4 if scale == 1.0 else 1e-2)
+
+
+@pytest.mark.parametrize("epsilon", [0.05, 0.5, 2.0])
+def test_weights_invariants(epsilon):
+    R, phi = problem(1, 200, 3, 1.0)
+    sol, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(200, bool), epsilon)
+    d = np.asarray(sol.d)
+    assert np.all(d >= 0)
+    assert d.sum() == pytest.approx(1.0, abs=1e-12)
+    assert float(sol.eta) >= 1e-8
+    assert not bool(info.eta_at_bound)
+    assert float(info.kl) == pytest.approx(epsilon, abs=1e-8)
+
+
+def test_eta_at_bound_when_epsilon_exceeds_log_n():
+    # The sample KL can never exceed log n: with ε above it, η sits on its bound.
+    R, phi = problem(2, 50, 1, 1.0)
+    sol, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(50, bool), 10.0)
+    assert bool(info.eta_at_bound)
+    assert float(info.kl) <= np.log(50) + 1e-9
+    assert np.asarray(sol.d).max() == pytest.approx(1.0, abs=1e-6)
+
+
+def test_mask_equals_dropping_samples():
+    R, phi = problem(3, 120, 3, 1.0)
+    mask = np.arange(120) < 80
+    R_bad = np.where(mask, R, 1e6)  # masked rewards must not matter
+    full, _ = solve(jnp.asarray(R_bad), jnp.asarray(phi), jnp.asarray(mask), 0.5)
+    sub, _ = solve(jnp.asarray(R[:80]), jnp.asarray(phi[:80]), jnp.ones(80, bool), 0.5)
+    np.testing.assert_allclose(np.asarray(full.d)[:80], np.asarray(sub.d), atol=1e-10)
+    assert np.all(np.asarray(full.d)[80:] == 0)
+
+
+def test_degenerate_rewards_give_uniform_weights():
+    phi = np.ones((30, 1))
+    for R in (np.full(30, 7.0), np.full(30, -1e6), np.zeros(30)):
+        sol, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(30, bool), 0.5)
+        np.testing.assert_allclose(np.asarray(sol.d), 1 / 30, atol=1e-12)
+        assert np.isfinite(float(sol.eta)) and np.isfinite(float(info.residual))
+
+
+def test_single_sample():
+    sol, info = solve(jnp.array([3.0]), jnp.ones((1, 3)), jnp.ones(1, bool), 0.5)
+    assert float(sol.d[0]) == 1.0 and np.isfinite(float(info.dual_value))
+
+
+def test_float32_stays_accurate_on_converged_policies():
+    # Rewards almost explained by the context (a converged policy): the case where a
+    # naive float32 solver loses the exploration signal in rounding.
+    rng = np.random.default_rng(4)
+    u = rng.uniform(size=200)
+    phi = np.stack([np.ones(200), u, u**2], 1)
+    R = -9.0 + 0.1 * u + 0.05 * u**2 - 1e-4 * rng.exponential(size=200)
+    sol, info = solve(
+        jnp.asarray(R, jnp.float32), jnp.asarray(phi, jnp.float32), jnp.ones(200, bool), 0.5
+    )
+    _, _, d_ref, _ = reference.solve_creps_dual(R, phi, 0.5)
+    assert float(info.kl) == pytest.approx(0.5, abs=2e-3)
+    assert np.abs(np.asarray(sol.d, float) - d_ref).max() < 2e-3

@@ -1,0 +1,119 @@
+"""The runner: vmap equals the loop, one compilation, learning, bad input."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jcps import envs, runner
+from jcps.features import FeatureSpec
+
+ENV = envs.make("rastrigin")
+SMALL = runner.Static(FeatureSpec("quadratic", 1), n_updates=4, update_every=50)
+
+
+def test_vmap_equals_loop():
+    run = runner.make_run(SMALL, ENV)
+    keys = jax.random.split(jax.random.key(1), 3)
+    eps = jnp.array([0.5, 1.0, 2.0])
+    axes = runner.Hyper(epsilon=0, ridge=None, sigma0=None, eta_min=None)
+    _, batched = jax.jit(jax.vmap(run, in_axes=(axes, 0)))(runner.Hyper(epsilon=eps), keys)
+    for i in range(3):
+        _, single = jax.jit(run)(runner.Hyper(epsilon=eps[i]), keys[i])
+        for name in ("test_error", "mean_reward", "eta", "kl", "n_nonfinite"):
+            # Batched reductions may sum in another order: agreement to 1e-7.
+            np.testing.assert_allclose(
+                np.asarray(getattr(batched, name)[i]),
+                np.asarray(getattr(single, name)),
+                rtol=1e-7,
+                atol=1e-9,
+            )
+        # The solver's own residual is at rounding level in both; only its size is checked.
+        assert np.asarray(batched.dual_residual).max() < 1e-6
+        assert np.asarray(single.dual_residual).max() < 1e-6
+
+
+def test_compiles_once_for_new_hyperparameters():
+    run = jax.jit(runner.make_run(SMALL, ENV))
+    for eps in (0.3, 0.7, 1.9):
+        run(runner.Hyper(epsilon=eps, sigma0=eps), jax.random.key(0))
+    assert run._cache_size() == 1
+
+
+def test_learns_on_rastrigin():
+    static = runner.Static(FeatureSpec("quadratic", 1), n_updates=15, update_every=200)
+    run = jax.jit(jax.vmap(runner.make_run(static, ENV), in_axes=(None, 0)))
+    _, m = run(runner.Hyper(epsilon=1.0, ridge=1e-10), jax.random.split(jax.random.key(0), 8))
+    err = np.asarray(m.test_error)
+    # From ~31 at the zero policy to under 1 within 3,000 episodes in every run.
+    assert np.all(err[:, 0] > 20)
+    assert np.median(err[:, -1]) < 0.1
+    assert np.all(err[:, -1] < 1.0)
+    assert np.all(np.abs(np.asarray(m.kl) - 1.0) < 1e-6)
+
+
+def test_common_random_numbers_across_hyperparameters():
+    # Same key: the first batch of episodes (before any update) is identical.
+    run = jax.jit(runner.make_run(SMALL, ENV))
+    a, _ = run(runner.Hyper(epsilon=0.1), jax.random.key(5))
+    b, _ = run(runner.Hyper(epsilon=2.0), jax.random.key(5))
+    np.testing.assert_array_equal(np.asarray(a.history.r[:50]), np.asarray(b.history.r[:50]))
+
+
+def test_nonfinite_rewards_are_dropped_and_counted():
+    nan_env = dataclasses.replace(
+        ENV, reward_fn=lambda s, a: jnp.where(a[0] > 0.5, jnp.nan, ENV.reward_fn(s, a))
+    )
+    state, m = jax.jit(runner.make_run(SMALL, nan_env))(runner.Hyper(), jax.random.key(0))
+    assert int(np.asarray(m.n_nonfinite).sum()) > 0
+    assert np.all(np.isfinite(np.asarray(state.policy.W)))
+    assert np.all(np.isfinite(np.asarray(m.eta)))
+
+
+@pytest.mark.parametrize(
+    ("hyper", "match"),
+    [
+        (runner.Hyper(epsilon=0.0), "epsilon must be finite and > 0, got 0.0"),
+        (runner.Hyper(epsilon=-1.0), "epsilon"),
+        (runner.Hyper(sigma0=float("nan")), "sigma0"),
+        (runner.Hyper(ridge=-1e-3), "ridge"),
+    ],
+)
+def test_bad_hyperparameters(hyper, match):
+    with pytest.raises(ValueError, match=match):
+        runner.check_hyper(hyper)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(update_every=0), "update_every must be an integer >= 1, got 0"),
+        (dict(n_updates=0), "n_updates"),
+        (dict(method="ppo"), "unknown method 'ppo'"),
+        (dict(covariance_mean="mid"), "covariance_mean"),
+    ],
+)
+def test_bad_static(kwargs, match):
+    base = dict(features=FeatureSpec("quadratic", 1), n_updates=2, update_every=10)
+    with pytest.raises(ValueError, match=match):
+        runner.Static(**(base | kwargs))
+
+
+def test_wrong_context_dimension():
+    with pytest.raises(ValueError, match="2-D contexts but rastrigin has 1-D"):
+        runner.make_run(dataclasses.replace(SMALL, features=FeatureSpec("quadratic", 2)), ENV)
+    with pytest.raises(ValueError, match="must have 1 dimension"):
+        ENV.check_contexts(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="outside the box"):
+        ENV.check_contexts(np.array([[6.0]]))
+
+
+def test_float32_run_is_finite():
+    with jax.enable_x64(False):
+        static = runner.Static(FeatureSpec("quadratic", 1), n_updates=10, update_every=100)
+        _, m = jax.jit(runner.make_run(static, ENV))(runner.Hyper(ridge=1e-10), jax.random.key(0))
+        assert m.test_error.dtype == jnp.float32
+        assert np.all(np.isfinite(np.asarray(m.test_error)))
+        assert float(m.test_error[-1]) < float(m.test_error[0])

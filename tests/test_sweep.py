@@ -1,0 +1,128 @@
+"""Experiment files, the sweep's results folder, resume, and figures from results."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from jcps import config, figures, results, sweep
+
+TINY = """
+[experiment]
+name = "tiny"
+env = "rastrigin"
+methods = ["creps"]
+n_runs = 3
+n_episodes = 200
+chosen_at = 100
+dtype = "float64"
+
+[features]
+name = "quadratic"
+
+[hyper]
+ridge = 1e-10
+
+[grid]
+update_every = [50, 100]
+epsilon = [0.5, 1.0]
+
+[profile.quick]
+n_runs = 2
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+def test_every_experiment_file_parses():
+    for path in sorted((config.Path(__file__).parent.parent / "experiments").glob("*.toml")):
+        for profile in (None, "quick", "paper"):
+            config.load(path, profile=profile)
+
+
+def test_profile_and_overrides(tiny):
+    assert config.load(tiny, profile="quick").n_runs == 2
+    assert config.load(tiny, n_runs=7).n_runs == 7
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (
+            lambda t: t.replace("n_runs = 3", 'n_runs = "3"'),
+            r"\[experiment\] n_runs must be of type int",
+        ),
+        (
+            lambda t: t.replace('dtype = "float64"', 'dtype = "float64"\nseeds = 4'),
+            r"unknown key \[experiment\] seeds",
+        ),
+        (lambda t: t.replace("epsilon = [0.5, 1.0]", "epsilon = []"), r"\[grid\] epsilon is empty"),
+        (
+            lambda t: t.replace("epsilon = [0.5, 1.0]", "epsilon = [0.5, -1.0]"),
+            "epsilon must be finite and > 0, got -1.0",
+        ),
+        (
+            lambda t: t.replace("update_every = [50, 100]", "update_every = [0]"),
+            "update_every must be >= 1, got 0",
+        ),
+        (
+            lambda t: t.replace('name = "quadratic"', 'name = "quartic"'),
+            "unknown context feature map 'quartic'",
+        ),
+        (lambda t: t.replace("[grid]", "[grid]\nkappa = [1.0]"), r"unknown key \[grid\] kappa"),
+        (lambda t: t.replace("[grid]", "[gird]"), r"unknown section \[gird\]"),
+        (lambda t: t.replace('env = "rastrigin"', 'env = "pendulum"'), "unknown environment"),
+        (lambda t: t + "\n[broken", "not valid TOML"),
+        (lambda t: t.replace("chosen_at = 100", "chosen_at = 75"), "not a multiple"),
+    ],
+)
+def test_bad_experiment_files(tiny, edit, match):
+    tiny.write_text(edit(TINY))
+    with pytest.raises(config.ConfigError, match=match):
+        config.load(tiny)
+
+
+def test_cli_reports_bad_files_without_running(tiny, capsys, monkeypatch):
+    tiny.write_text(TINY.replace("epsilon = [0.5, 1.0]", "epsilon = [0.0]"))
+    monkeypatch.setattr(sys, "argv", ["jcps.sweep"])
+    assert sweep.main([str(tiny)]) == 2
+    assert "epsilon" in capsys.readouterr().err
+
+
+def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
+    exp = config.load(tiny)
+    out = tmp_path / "res" / "rastrigin"
+    sweep.run_experiment(exp, out, progress=False)
+    manifest, runs = results.load_runs(out)
+    assert set(runs) == {("creps", 50), ("creps", 100)}
+    arr = runs[("creps", 50)]
+    assert arr["test_error"].shape == (2, 3, 5)
+    np.testing.assert_array_equal(arr["episodes"], [0, 50, 100, 150, 200])
+    np.testing.assert_array_equal(arr["epsilon"], [0.5, 1.0])
+    assert manifest["config"]["n_runs"] == 3 and manifest["git_commit"]
+    assert "jax" in manifest["versions"] and manifest["device"]["platform"] == "cpu"
+    # Seeds are shared by the grid points: the initial errors agree.
+    np.testing.assert_array_equal(arr["test_error"][0, :, 0], arr["test_error"][1, :, 0])
+    rows = results.summarise(manifest, runs)
+    assert sum(r["best"] for r in rows) == 1 and (out / "summary.csv").exists()
+    assert not list(out.glob(".*.tmp"))
+
+    # Resume: a finished configuration is skipped (its file is left untouched) and a
+    # missing one is recomputed to the same arrays.
+    stamp = (out / "creps__ue50.npz").stat().st_mtime_ns
+    before = results.load_npz(out / "creps__ue100.npz")
+    (out / "creps__ue100.npz").unlink()
+    sweep.run_experiment(exp, out, resume=True, progress=False)
+    assert (out / "creps__ue50.npz").stat().st_mtime_ns == stamp
+    after = results.load_npz(out / "creps__ue100.npz")
+    for k in before:
+        np.testing.assert_array_equal(before[k], after[k])
+
+    made = figures.draw_all(tmp_path / "res", tmp_path / "figs")
+    names = {p.name for p in made}
+    assert {"fig2a_rastrigin_landscape.png", "fig2b_rastrigin_learning_curves.pdf"} <= names
