@@ -29,11 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from jcps import creps, features, policy
+from jcps import acreps, creps, features, policy, pubsve, svr
 from jcps.envs.base import Env
 from jcps.features import FeatureSpec
 
-METHODS = ("creps",)
+METHODS = ("creps", "acreps")
 
 
 @dataclass(frozen=True)
@@ -45,9 +45,15 @@ class Static:
         n_updates: policy updates per run.
         update_every: episodes between two updates (the first after this many).
         n_samples_per_update: N_upd, the training-set size.
-        method: ``creps``.
+        method: ``creps`` (train on the last N_upd samples) or ``acreps`` (N_upd
+            samples drawn from the whole history by a softmax over normalised
+            rewards, SPEC §5).
         covariance_mean: ``old`` or ``new`` (SPEC §1).
         dual_iters: Newton iterations of the C-REPS dual.
+        pubsve_capacity: support vectors carried between PUBSVE fits.
+        pubsve_max_sweeps, pubsve_tol: the SOR budget and stopping rule.
+        svr_max_samples: the SVR's uniform subsample of the history (reservoir).
+        svr_iters: proximal-gradient iterations per SVR fit (warm-started).
     """
 
     features: FeatureSpec
@@ -57,9 +63,16 @@ class Static:
     method: str = "creps"
     covariance_mean: str = "old"
     dual_iters: int = 20
+    pubsve_capacity: int = 256
+    pubsve_max_sweeps: int = 200
+    pubsve_tol: float = 1e-5
+    svr_max_samples: int = 5000
+    svr_iters: int = 300
 
     def __post_init__(self):
-        for name in ("n_updates", "update_every", "n_samples_per_update", "dual_iters"):
+        ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
+        ints += ("pubsve_capacity", "pubsve_max_sweeps", "svr_max_samples", "svr_iters")
+        for name in ints:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -86,6 +99,12 @@ class Hyper(NamedTuple):
     ridge: Float[Array, ""] | float = 1e-4  # λ of the weighted fit
     sigma0: Float[Array, ""] | float = 1.0  # initial exploration σ0
     eta_min: Float[Array, ""] | float = 1e-8
+    tau: Float[Array, ""] | float = 10.0  # softmax temperature of aC-REPS's selection
+    H: Float[Array, ""] | float = 100.0  # PUBSVE offset weight
+    gamma: Float[Array, ""] | float = 0.0  # RBF width of PUBSVE and SVR; 0: γ = 10·d̄
+    omega: Float[Array, ""] | float = 1.0  # SOR relaxation
+    svr_C: Float[Array, ""] | float = 1.0
+    svr_epsilon: Float[Array, ""] | float = 0.1
 
 
 _HYPER_RULES = {
@@ -93,6 +112,12 @@ _HYPER_RULES = {
     "ridge": (lambda v: v >= 0, ">= 0"),
     "sigma0": (lambda v: v > 0, "> 0"),
     "eta_min": (lambda v: v > 0, "> 0"),
+    "tau": (lambda v: v >= 0, ">= 0"),
+    "H": (lambda v: v > 0, "> 0"),
+    "gamma": (lambda v: v >= 0, ">= 0 (0 selects the rule 10·d̄)"),
+    "omega": (lambda v: (v > 0) & (v < 2), "in (0, 2)"),
+    "svr_C": (lambda v: v > 0, "> 0"),
+    "svr_epsilon": (lambda v: v >= 0, ">= 0"),
 }
 
 
@@ -113,10 +138,19 @@ class History(NamedTuple):
     n: Int[Array, ""]  # episodes stored
 
 
+class RewardModels(NamedTuple):
+    """aC-REPS's reward normalisation: PUBSVE upper boundary and SVR reward level."""
+
+    upper: pubsve.PubsveModel  # support vectors of the last fit (fixed capacity)
+    svr_index: Int[Array, " S"]  # history rows of the SVR's reservoir subsample
+    svr_beta: Float[Array, " S"]  # warm start of the SVR dual
+
+
 class RunState(NamedTuple):
     policy: policy.PolicyState
     history: History
     feature_params: features.NystroemParams | None
+    models: RewardModels | None  # None for C-REPS
 
 
 class Metrics(NamedTuple):
@@ -129,6 +163,10 @@ class Metrics(NamedTuple):
     dual_residual: Float[Array, " U"]
     dual_iters: Float[Array, " U"]
     n_nonfinite: Int[Array, " U"]  # non-finite rewards (dropped from training)
+    pubsve_sweeps: Int[Array, " U"]  # aC-REPS only (zeros for C-REPS)
+    pubsve_n_sv: Int[Array, " U"]
+    pubsve_overflow: Int[Array, " U"]
+    svr_kkt: Float[Array, " U"]
 
 
 def make_run(static: Static, env: Env):
@@ -177,7 +215,7 @@ def make_run(static: Static, env: Env):
         phi_of = jax.vmap(lambda s: features.apply(spec, fparams, s))
 
         def update(state: RunState, key_update):
-            key_contexts, key_theta = jax.random.split(key_update)
+            key_contexts, key_theta, key_select = jax.random.split(key_update, 3)
             # The batch of episodes under the fixed policy.
             u = jax.random.uniform(key_contexts, (ue, M), dtype)
             s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
@@ -193,11 +231,16 @@ def make_run(static: Static, env: Env):
                 jax.lax.dynamic_update_slice(h.r, r, (h.n,)),
                 h.n + ue,
             )
-            # C-REPS training set: the last N_upd samples (a sliding window).
-            start = jnp.maximum(h.n - n_upd, 0)
-            idx = start + jnp.arange(n_upd, dtype=jnp.int32)
+            if static.method == "acreps":
+                models, idx, mask, extra = reward_models(state.models, h, hyper, key_select)
+            else:
+                # C-REPS training set: the last N_upd samples (a sliding window).
+                start = jnp.maximum(h.n - n_upd, 0)
+                idx = start + jnp.arange(n_upd, dtype=jnp.int32)
+                mask = idx < h.n
+                models, extra = None, no_models
             s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
-            mask = (idx < h.n) & jnp.isfinite(r_t)
+            mask = mask & jnp.isfinite(r_t)
             r_t = jnp.where(mask, r_t, 0.0)
             phi_t = phi_of(s_t)
             sol, info = creps.solve_dual(
@@ -215,10 +258,76 @@ def make_run(static: Static, env: Env):
                 dual_residual=info.residual,
                 dual_iters=info.n_iter,
                 n_nonfinite=jnp.sum(~jnp.isfinite(r)).astype(jnp.int32),
+                **extra,
             )
-            return RunState(new_policy, h, state.feature_params), metrics
+            return RunState(new_policy, h, state.feature_params, models), metrics
 
-        state0 = RunState(pol, history, fparams)
+        no_models = dict(
+            pubsve_sweeps=jnp.zeros((), jnp.int32),
+            pubsve_n_sv=jnp.zeros((), jnp.int32),
+            pubsve_overflow=jnp.zeros((), jnp.int32),
+            svr_kkt=jnp.zeros((), dtype),
+        )
+
+        def reward_models(models: RewardModels, h: History, hyper: Hyper, key):
+            """Refit PUBSVE (new samples + support vectors) and the SVR; draw the set."""
+            key_reservoir, key_draw = jax.random.split(key)
+            new = h.n - ue + jnp.arange(ue, dtype=jnp.int32)
+            s_new, r_new = h.s[new], h.r[new]
+            ok_new = jnp.isfinite(r_new)
+            r_new = jnp.where(ok_new, r_new, 0.0)
+            up = models.upper
+            rule = pubsve.kernel_width(
+                jnp.concatenate([up.s, s_new]), jnp.concatenate([up.mask & (up.lam > 0), ok_new])
+            )
+            gamma = jnp.where(hyper.gamma > 0, hyper.gamma, rule)
+            upper, p_info = pubsve.incremental_fit(
+                up._replace(gamma=gamma),
+                s_new,
+                r_new,
+                ok_new,
+                hyper.H,
+                gamma,
+                hyper.omega,
+                static.pubsve_tol,
+                static.pubsve_max_sweeps,
+            )
+            index, changed = acreps.reservoir(key_reservoir, models.svr_index, h.n - ue, ue)
+            valid = (index >= 0) & jnp.isfinite(h.r[jnp.maximum(index, 0)])
+            rows = jnp.maximum(index, 0)
+            y = jnp.where(valid, h.r[rows], 0.0)
+            level, s_info = svr.fit(
+                h.s[rows],
+                y,
+                valid,
+                gamma,
+                hyper.svr_C,
+                hyper.svr_epsilon,
+                static.svr_iters,
+                jnp.where(changed, 0.0, models.svr_beta),
+            )
+            hist_ok = (jnp.arange(cap) < h.n) & jnp.isfinite(h.r)
+            r_hist = jnp.where(hist_ok, h.r, 0.0)
+            r_bar = acreps.normalised_rewards(
+                r_hist, pubsve.predict(upper, h.s), svr.predict(level, h.s), hist_ok
+            )
+            idx, mask = acreps.select(key_draw, r_bar, hist_ok, hyper.tau, n_upd)
+            extra = dict(
+                pubsve_sweeps=p_info.sweeps,
+                pubsve_n_sv=p_info.n_sv,
+                pubsve_overflow=p_info.overflow,
+                svr_kkt=s_info.kkt_violation,
+            )
+            return RewardModels(upper, index, level.beta), idx, mask, extra
+
+        models0 = None
+        if static.method == "acreps":
+            models0 = RewardModels(
+                pubsve.empty(static.pubsve_capacity, M, dtype=dtype),
+                jnp.full(static.svr_max_samples, -1, jnp.int32),
+                jnp.zeros(static.svr_max_samples, dtype),
+            )
+        state0 = RunState(pol, history, fparams, models0)
         err0 = test_error(pol, fparams, k)
         state, m = jax.lax.scan(update, state0, jax.random.split(key_updates, static.n_updates))
         m["test_error"] = jnp.concatenate([err0[None], m["test_error"]])

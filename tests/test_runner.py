@@ -18,7 +18,7 @@ def test_vmap_equals_loop():
     run = runner.make_run(SMALL, ENV)
     keys = jax.random.split(jax.random.key(1), 3)
     eps = jnp.array([0.5, 1.0, 2.0])
-    axes = runner.Hyper(epsilon=0, ridge=None, sigma0=None, eta_min=None)
+    axes = runner.Hyper(*([None] * len(runner.Hyper._fields)))._replace(epsilon=0)
     _, batched = jax.jit(jax.vmap(run, in_axes=(axes, 0)))(runner.Hyper(epsilon=eps), keys)
     for i in range(3):
         _, single = jax.jit(run)(runner.Hyper(epsilon=eps[i]), keys[i])

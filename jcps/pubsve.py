@@ -1,0 +1,187 @@
+"""PUBSVE: positive upper boundary support vector estimation (paper §3.2; SPEC §3).
+
+Rewards are shifted, r ← r − min r ≥ 0. Model V̂(s) = b + Σ α_i k(s_i, s). Primal
+min ½αᵀKα + (H/2)b² s.t. b + (Kα)_i ≥ r_i. Dual (α = λ, b = Σλ/H):
+
+    min_{λ ≥ 0}  ½ λᵀ Q λ − rᵀλ,   Q = K + 11ᵀ/H,
+
+which has bound constraints only, so projected SOR applies (Mangasarian &
+Musicant 1999): coordinate by coordinate, with the newest λ,
+
+    λ_i ← max(0, λ_i − ω ((Qλ)_i − r_i) / Q_ii),
+
+with Qλ updated incrementally (O(n) per coordinate step). Stops when a sweep's
+largest |Δλ_i| is below ``tol`` or after ``max_sweeps``.
+
+Incremental training (paper §3.3): ``incremental_fit`` trains on the new samples
+plus the previous fit's support vectors (fixed-capacity buffers with masks); when
+the support vectors exceed the capacity, those with the largest λ are kept and
+the overflow is counted.
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> s = jnp.linspace(0, 1, 20)[:, None]
+    >>> r = -((s[:, 0] - 0.5) ** 2)
+    >>> model, info = fit(s, r, jnp.ones(20, bool), H=100.0, gamma=10.0)
+    >>> bool(jnp.all(predict(model, s) >= r - 1e-4))
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from jcps.svr import rbf
+
+
+class PubsveModel(NamedTuple):
+    s: Float[Array, "n M"]  # training contexts
+    r: Float[Array, " n"]  # their (unshifted) rewards
+    lam: Float[Array, " n"]  # λ = α ≥ 0, zero where masked
+    mask: Bool[Array, " n"]
+    shift: Float[Array, ""]  # min r, added back by predict
+    H: Float[Array, ""]
+    gamma: Float[Array, ""]
+
+
+class PubsveInfo(NamedTuple):
+    sweeps: Int[Array, ""]  # SOR sweeps used
+    max_change: Float[Array, ""]  # largest |Δλ_i| of the last sweep
+    n_sv: Int[Array, ""]  # support vectors (λ > 0)
+    overflow: Int[Array, ""]  # support vectors dropped for lack of capacity
+
+
+def kernel_width(s: Float[Array, "n M"], mask: Bool[Array, " n"]):
+    """The paper's rule γ = 10 · d̄, d̄ the mean pairwise distance of the contexts."""
+    diff = s[:, None, :] - s[None, :, :]
+    dist = jnp.sqrt(jnp.maximum(jnp.sum(diff**2, -1), 1e-30))
+    pair = mask[:, None] & mask[None, :] & ~jnp.eye(s.shape[0], dtype=bool)
+    n_pairs = jnp.maximum(jnp.sum(pair), 1).astype(s.dtype)
+    d_bar = jnp.sum(jnp.where(pair, dist, 0.0)) / n_pairs
+    return 10.0 * jnp.maximum(d_bar, 1e-6)
+
+
+def fit(
+    s: Float[Array, "n M"],
+    r: Float[Array, " n"],
+    mask: Bool[Array, " n"],
+    H,
+    gamma,
+    omega=1.0,
+    tol=1e-6,
+    max_sweeps: int = 500,
+    lam0: Float[Array, " n"] | None = None,
+) -> tuple[PubsveModel, PubsveInfo]:
+    """Solve the PUBSVE dual by projected SOR on the unmasked samples.
+
+    Args:
+        s: contexts [n, M]; r: rewards [n]; mask: which rows take part.
+        H: the offset weight (b → max r as H → 0, b → 0 as H → ∞).
+        gamma: RBF width.
+        omega: SOR relaxation in (0, 2).
+        tol: stop when a sweep's largest |Δλ_i| falls below ``tol`` (in shifted
+            reward units, relative to the rewards' range).
+        max_sweeps: the sweep budget (static guard of the while loop).
+        lam0: a warm start.
+
+    Returns:
+        ``(PubsveModel, PubsveInfo)``; never raises inside jit.
+    """
+    dtype = r.dtype
+    n = s.shape[0]
+    shift = jnp.min(jnp.where(mask, r, jnp.inf))
+    shift = jnp.where(jnp.isfinite(shift), shift, 0.0)
+    rs = jnp.where(mask, r - shift, 0.0)
+    scale = jnp.maximum(jnp.max(rs), 1e-30)
+    Q = (rbf(gamma, s, s) + 1.0 / H) * (mask[:, None] & mask[None, :])
+    diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
+    lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
+    Qlam = Q @ lam
+
+    def coordinate(i, carry):
+        lam, Qlam, change = carry
+        new = jnp.maximum(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / diag[i])
+        new = jnp.where(mask[i], new, 0.0)
+        delta = new - lam[i]
+        return lam.at[i].set(new), Qlam + delta * Q[:, i], jnp.maximum(change, jnp.abs(delta))
+
+    def sweep(carry):
+        lam, Qlam, _, k = carry
+        lam, Qlam, change = jax.lax.fori_loop(0, n, coordinate, (lam, Qlam, jnp.zeros((), dtype)))
+        return lam, Qlam, change, k + 1
+
+    def not_done(carry):
+        _, _, change, k = carry
+        return (k < max_sweeps) & (change > tol * scale)
+
+    init = (lam, Qlam, jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
+    lam, _, change, k = jax.lax.while_loop(not_done, sweep, init)
+    model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
+    info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
+    return model, info
+
+
+def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
+    """V̂(s) = min r + Σλ/H + Σ λ_i k(s_i, s)."""
+    b = jnp.sum(model.lam) / model.H
+    return model.shift + b + rbf(model.gamma, s, model.s) @ model.lam
+
+
+def incremental_fit(
+    previous: PubsveModel,
+    s_new: Float[Array, "k M"],
+    r_new: Float[Array, " k"],
+    mask_new: Bool[Array, " k"],
+    H,
+    gamma,
+    omega=1.0,
+    tol=1e-6,
+    max_sweeps: int = 500,
+) -> tuple[PubsveModel, PubsveInfo]:
+    """Train on the new samples plus ``previous``'s support vectors (paper §3.3).
+
+    ``previous`` is a fit over a buffer of capacity C (its support vectors are
+    carried, the rest forgotten); the result is again a buffer of capacity C,
+    holding the new fit's support vectors with the largest λ, so shapes never
+    change. Support vectors beyond C are dropped and counted in ``overflow``.
+    """
+    capacity = previous.s.shape[0]
+    keep = previous.mask & (previous.lam > 0)
+    s = jnp.concatenate([previous.s, s_new])
+    r = jnp.concatenate([previous.r, r_new])
+    mask = jnp.concatenate([keep, mask_new])
+    lam0 = jnp.concatenate([jnp.where(keep, previous.lam, 0.0), jnp.zeros_like(r_new)])
+    model, info = fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0)
+    # Compact: the C support vectors of largest λ go back into the fixed buffer.
+    score = jnp.where(model.lam > 0, model.lam, -1.0)
+    _, idx = jax.lax.top_k(score, capacity)
+    kept = model.lam[idx] > 0
+    overflow = jnp.maximum(info.n_sv - capacity, 0).astype(jnp.int32)
+    compact = PubsveModel(
+        s[idx],
+        r[idx],
+        jnp.where(kept, model.lam[idx], 0.0),
+        kept,
+        model.shift,
+        model.H,
+        model.gamma,
+    )
+    return compact, info._replace(overflow=overflow)
+
+
+def empty(capacity: int, n_context_dims: int, H=100.0, gamma=1.0, dtype=None) -> PubsveModel:
+    """A fit with no samples (the start of incremental training)."""
+    dtype = dtype or jnp.result_type(float)
+    return PubsveModel(
+        jnp.zeros((capacity, n_context_dims), dtype),
+        jnp.zeros(capacity, dtype),
+        jnp.zeros(capacity, dtype),
+        jnp.zeros(capacity, bool),
+        jnp.zeros((), dtype),
+        jnp.asarray(H, dtype),
+        jnp.asarray(gamma, dtype),
+    )

@@ -1,0 +1,175 @@
+"""ε-support vector regression with an RBF kernel: the typical reward level r̃(s) (SPEC §4).
+
+The standard dual (Smola & Schölkopf 2004) in β = α − α*:
+
+    min_β  ½ βᵀKβ − yᵀβ + ε‖β‖₁   s.t.  Σ β = 0,  −C ≤ β ≤ C,
+
+f(s) = Σ β_i k(s_i, s) + b. Solved by accelerated proximal gradient (FISTA with
+adaptive restart): every step is one matrix-vector product (dense, so it runs at
+GPU speed) and a proximal step whose equality constraint is met by bisection on
+its multiplier. The intercept b comes from the KKT conditions of the free support
+vectors. Warm starts: ``fit`` takes the previous β.
+
+Rewards are standardised (z-score) before the fit and mapped back (SPEC §4).
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> s = jnp.linspace(0, 1, 50)[:, None]
+    >>> y = jnp.sin(6 * s[:, 0])
+    >>> model, info = fit(s, y, jnp.ones(50, bool), gamma=10.0)
+    >>> bool(jnp.max(jnp.abs(predict(model, s) - y)) < 0.2)
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+N_BISECT = 40
+
+
+class SVRModel(NamedTuple):
+    s: Float[Array, "n M"]  # training contexts
+    beta: Float[Array, " n"]  # dual coefficients (standardised units), 0 where masked
+    b: Float[Array, ""]  # intercept (standardised units)
+    y_mean: Float[Array, ""]
+    y_scale: Float[Array, ""]
+    gamma: Float[Array, ""]
+
+
+class SVRInfo(NamedTuple):
+    kkt_violation: Float[Array, ""]  # largest violation of the dual's optimality conditions
+    n_sv: Float[Array, ""]
+
+
+def rbf(gamma, x: Float[Array, "A M"], y: Float[Array, "B M"]) -> Float[Array, "A B"]:
+    """k(x, y) = exp(−γ‖x − y‖²)."""
+    sq = (
+        jnp.sum(x**2, -1)[:, None] + jnp.sum(y**2, -1)[None, :] - 2.0 * x @ y.T
+    )  # GEMM form: what a GPU does fast
+    return jnp.exp(-gamma * jnp.maximum(sq, 0.0))
+
+
+def _prox(v, t, epsilon, C, mask):
+    """argmin ½‖β − v‖² + tε‖β‖₁ over −C ≤ β ≤ C, Σβ = 0 (masked β = 0); and μ.
+
+    For a fixed multiplier μ the solution is clip(soft(v − μ, tε), −C, C), which
+    decreases in μ: bisection finds Σ = 0.
+    """
+
+    def beta_of(mu):
+        w = v - mu
+        return jnp.where(
+            mask, jnp.clip(jnp.sign(w) * jnp.maximum(jnp.abs(w) - t * epsilon, 0), -C, C), 0.0
+        )
+
+    lo = jnp.min(jnp.where(mask, v, jnp.inf)) - t * epsilon - C
+    hi = jnp.max(jnp.where(mask, v, -jnp.inf)) + t * epsilon + C
+
+    def step(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        pos = jnp.sum(beta_of(mid)) > 0
+        return jnp.where(pos, mid, lo), jnp.where(pos, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, N_BISECT, step, (lo, hi))
+    mu = 0.5 * (lo + hi)
+    beta = beta_of(mu)
+    # Remove the bisection's last rounding from Σβ on the free coordinates.
+    free = mask & (jnp.abs(beta) < C) & (beta != 0)
+    n_free = jnp.maximum(jnp.sum(free), 1).astype(v.dtype)
+    beta = jnp.where(free, beta - jnp.sum(beta) / n_free, beta)
+    return beta, mu
+
+
+def fit(
+    s: Float[Array, "n M"],
+    y: Float[Array, " n"],
+    mask: Bool[Array, " n"],
+    gamma,
+    C=1.0,
+    epsilon=0.1,
+    n_iter: int = 300,
+    beta0: Float[Array, " n"] | None = None,
+) -> tuple[SVRModel, SVRInfo]:
+    """Fit ε-SVR on the unmasked samples (standardised y), warm-started from ``beta0``.
+
+    Args:
+        s: contexts.
+        y: targets (rewards), in their own units.
+        mask: which rows take part.
+        gamma: RBF width.
+        C, epsilon: the SVR's box and tube (sklearn's defaults).
+        n_iter: proximal-gradient iterations (static).
+        beta0: previous dual coefficients (standardised units) for a warm start.
+
+    Returns:
+        ``(SVRModel, SVRInfo)``; never raises inside jit.
+    """
+    dtype = y.dtype
+    n = jnp.maximum(jnp.sum(mask), 1).astype(dtype)
+    y_mean = jnp.sum(jnp.where(mask, y, 0.0)) / n
+    y_std = jnp.sqrt(jnp.sum(jnp.where(mask, (y - y_mean) ** 2, 0.0)) / n)
+    y_scale = jnp.where(y_std > 1e-12 * (1 + jnp.abs(y_mean)), y_std, 1.0)
+    z = jnp.where(mask, (y - y_mean) / y_scale, 0.0)
+    K = rbf(gamma, s, s) * (mask[:, None] & mask[None, :])
+    # Lipschitz constant of the smooth part: λ_max(K) by power iteration.
+    v = jax.lax.fori_loop(
+        0, 30, lambda _, v: (K @ v) / jnp.linalg.norm(K @ v + 1e-30), mask.astype(dtype)
+    )
+    L = jnp.maximum(v @ (K @ v) / jnp.maximum(v @ v, 1e-30), 1e-12) * 1.01
+    t = 1.0 / L
+    C = jnp.asarray(C, dtype)
+    epsilon = jnp.asarray(epsilon, dtype)
+
+    def objective(beta):
+        return 0.5 * beta @ (K @ beta) - z @ beta + epsilon * jnp.sum(jnp.abs(beta))
+
+    beta = jnp.zeros_like(z) if beta0 is None else jnp.where(mask, beta0, 0.0)
+    beta, _ = _prox(beta, 0.0, epsilon, C, mask)  # make the warm start feasible
+
+    def step(carry, _):
+        beta, w, momentum, f_old = carry
+        new, mu = _prox(w - t * (K @ w - z), t, epsilon, C, mask)
+        f_new = objective(new)
+        restart = f_new > f_old  # adaptive restart (O'Donoghue & Candès 2015)
+        m_next = jnp.where(restart, 1.0, 0.5 * (1 + jnp.sqrt(1 + 4 * momentum**2)))
+        w_next = jnp.where(restart, new, new + ((momentum - 1) / m_next) * (new - beta))
+        return (new, w_next, m_next, f_new), mu
+
+    init = (beta, beta, jnp.ones((), dtype), objective(beta))
+    (beta, _, _, _), mus = jax.lax.scan(step, init, None, length=n_iter)
+
+    # Intercept from the KKT conditions: f(s_i) = z_i − ε sign(β_i) on free SVs;
+    # without free SVs, the middle of the interval the bounded ones allow.
+    grad = K @ beta - z  # = −(z − Kβ)
+    free = mask & (jnp.abs(beta) > 1e-8 * C) & (jnp.abs(beta) < C * (1 - 1e-6))
+    b_free = jnp.sum(jnp.where(free, -grad - epsilon * jnp.sign(beta), 0.0)) / jnp.maximum(
+        jnp.sum(free), 1
+    ).astype(dtype)
+    # Bounds on b from the KKT conditions of every sample (LIBSVM's rule).
+    up = jnp.where(mask, -grad + epsilon, jnp.inf)  # b ≤ z_i − (Kβ)_i + ε where β_i > −C
+    lo = jnp.where(mask, -grad - epsilon, -jnp.inf)
+    b_hi = jnp.min(jnp.where(beta > -C * (1 - 1e-6), up, jnp.inf))
+    b_lo = jnp.max(jnp.where(beta < C * (1 - 1e-6), lo, -jnp.inf))
+    b_mid = jnp.where(jnp.isfinite(b_hi) & jnp.isfinite(b_lo), 0.5 * (b_hi + b_lo), mus[-1] / t)
+    b = jnp.where(jnp.any(free), b_free, b_mid)
+    resid = jnp.where(mask, z - (K @ beta + b), 0.0)
+    viol = jnp.where(beta > -C * (1 - 1e-6), jnp.maximum(0, -resid - epsilon), 0.0) + jnp.where(
+        beta < C * (1 - 1e-6), jnp.maximum(0, resid - epsilon), 0.0
+    )
+    info = SVRInfo(
+        kkt_violation=jnp.max(jnp.where(mask, viol, 0.0)),
+        n_sv=jnp.sum(jnp.abs(beta) > 0).astype(dtype),
+    )
+    return SVRModel(s, beta, b, y_mean, y_scale, jnp.asarray(gamma, dtype)), info
+
+
+def predict(model: SVRModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
+    """r̃(s) in the rewards' units."""
+    z = rbf(model.gamma, s, model.s) @ model.beta + model.b
+    return model.y_mean + model.y_scale * z
