@@ -41,9 +41,19 @@ _EXPERIMENT_KEYS = {
     "seed": int,
     "dtype": str,
     "description": str,
+    "max_batch": int,
 }
 _FEATURE_KEYS = {"name": str, "n_components": int, "gamma": float}
-_ALGORITHM_KEYS = {"n_samples_per_update": int, "covariance_mean": str, "dual_iters": int}
+_ALGORITHM_KEYS = {
+    "n_samples_per_update": int,
+    "covariance_mean": str,
+    "dual_iters": int,
+    "pubsve_capacity": int,
+    "pubsve_max_sweeps": int,
+    "pubsve_tol": float,
+    "svr_max_samples": int,
+    "svr_iters": int,
+}
 _HYPER_KEYS = {name: float for name in runner.Hyper._fields}
 _SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")
 
@@ -67,6 +77,7 @@ class Experiment:
     update_every: tuple[int, ...]
     grid: dict[str, tuple[float, ...]]  # traced hyperparameters, vmapped
     profile: str
+    max_batch: int  # runs per device call (0: all at once); bounds memory, not results
     raw: dict[str, Any] = field(repr=False)
 
     @property
@@ -170,7 +181,9 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
             raise ConfigError(
                 f"{source}: no [profile.{profile}] table; profiles: {sorted(profiles)}"
             )
-        exp |= _section(profiles, profile, _EXPERIMENT_KEYS)
+        table = dict(_section(profiles, profile, None))
+        profile_algorithm = table.pop("algorithm", {})
+        exp |= _section({profile: table}, profile, _EXPERIMENT_KEYS)
     for key, value in overrides.items():
         if value is not None:
             exp[key] = _check_type("command line", key, value, _EXPERIMENT_KEYS[key])
@@ -210,6 +223,8 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         raise ConfigError(f"[features] {err}") from None
 
     algorithm = _section(data, "algorithm", _ALGORITHM_KEYS)
+    if profile is not None:
+        algorithm |= _section({"algorithm": profile_algorithm}, "algorithm", _ALGORITHM_KEYS)
     hyper = _section(data, "hyper", _HYPER_KEYS)
     grid_raw = _section(data, "grid", None)
     update_every = grid_raw.pop("update_every", [200])
@@ -259,6 +274,7 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         update_every=tuple(update_every),
         grid=grid,
         profile=profile or "default",
+        max_batch=exp.get("max_batch", 0),
         raw=data,
     )
     for method in methods:  # Static's own checks (counts, names)

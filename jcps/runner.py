@@ -308,8 +308,15 @@ def make_run(static: Static, env: Env):
             )
             hist_ok = (jnp.arange(cap) < h.n) & jnp.isfinite(h.r)
             r_hist = jnp.where(hist_ok, h.r, 0.0)
+            # r̃ over the whole history in blocks: a [cap, S] kernel would not fit.
+            block = min(cap, 1024)
+            n_blocks = -(-cap // block)
+            s_pad = jnp.zeros((n_blocks * block, M), dtype).at[:cap].set(h.s)
+            level_hist = jax.lax.map(
+                lambda sb: svr.predict(level, sb), s_pad.reshape(n_blocks, block, M)
+            ).reshape(-1)[:cap]
             r_bar = acreps.normalised_rewards(
-                r_hist, pubsve.predict(upper, h.s), svr.predict(level, h.s), hist_ok
+                r_hist, pubsve.predict(upper, h.s), level_hist, hist_ok
             )
             idx, mask = acreps.select(key_draw, r_bar, hist_ok, hyper.tau, n_upd)
             extra = dict(

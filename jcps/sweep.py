@@ -105,7 +105,12 @@ def run_experiment(
     devices = jax.devices()
     n_dev = len(devices)
     batch = G * R
-    padded = -(-batch // n_dev) * n_dev
+    # Runs go to the devices in chunks of equal shape (one compilation) so that
+    # memory stays bounded; each run's result does not depend on the chunking.
+    chunk = min(batch, exp.max_batch) if exp.max_batch > 0 else batch
+    chunk = -(-chunk // n_dev) * n_dev
+    n_chunks = -(-batch // chunk)
+    padded = n_chunks * chunk
     sharding = NamedSharding(Mesh(np.array(devices), ("runs",)), PartitionSpec("runs"))
 
     def batched(values):  # [G] per grid point -> [padded] per run
@@ -120,8 +125,15 @@ def run_experiment(
     )
     seed_keys = jax.random.split(jax.random.key(exp.seed), R)
     keys = jnp.concatenate([jnp.tile(seed_keys, G), seed_keys[: padded - batch]])
-    hyper = jax.device_put(hyper, sharding)
-    keys = jax.device_put(keys, sharding)
+    chunks = [
+        (
+            jax.device_put(
+                jax.tree.map(lambda x, i=i: x[i * chunk : (i + 1) * chunk], hyper), sharding
+            ),
+            jax.device_put(keys[i * chunk : (i + 1) * chunk], sharding),
+        )
+        for i in range(n_chunks)
+    ]
 
     manifest_path = out / "manifest.json"
     manifest = {
@@ -154,11 +166,16 @@ def run_experiment(
         static = exp.static(method, ue)
         run = jax.jit(jax.vmap(runner.make_run(static, env)))
         t0 = time.perf_counter()
-        compiled = run.lower(hyper, keys).compile()
+        compiled = run.lower(*chunks[0]).compile()
         t1 = time.perf_counter()
-        bar.set_postfix_str(f"{name}: running {batch} runs x {static.n_episodes} episodes")
-        state, metrics = compiled(hyper, keys)
-        metrics = jax.block_until_ready(metrics)
+        outs = []
+        for i, (h_chunk, k_chunk) in enumerate(chunks):
+            bar.set_postfix_str(
+                f"{name}: runs {i * chunk}-{min((i + 1) * chunk, batch)} of {batch}, "
+                f"{static.n_episodes} episodes each"
+            )
+            outs.append(jax.device_get(jax.block_until_ready(compiled(h_chunk, k_chunk))))
+        state, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
         t2 = time.perf_counter()
 
         def grid_shape(x):
