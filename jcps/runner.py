@@ -27,7 +27,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Bool, Float, Int
 
 from jcps import acreps, creps, features, policy, pubsve, svr
 from jcps.envs.base import Env
@@ -163,6 +163,7 @@ class Metrics(NamedTuple):
     dual_residual: Float[Array, " U"]
     dual_iters: Float[Array, " U"]
     n_nonfinite: Int[Array, " U"]  # non-finite rewards (dropped from training)
+    update_failed: Bool[Array, " U"]  # non-finite fit: the old policy was kept
     pubsve_sweeps: Int[Array, " U"]  # aC-REPS only (zeros for C-REPS)
     pubsve_n_sv: Int[Array, " U"]
     pubsve_overflow: Int[Array, " U"]
@@ -200,6 +201,13 @@ def make_run(static: Static, env: Env):
         return jnp.mean(k["test_v"] - r)
 
     def run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
+        # GPUs default to TF32 (10-bit mantissa) for float32 products, which breaks the
+        # dual's whitening and the weighted fit (measured on an H200: KL off ε by 1.5
+        # and NaN policies in 16 % of the runs); full float32 products everywhere.
+        with jax.default_matmul_precision("highest"):
+            return _run(hyper, key)
+
+    def _run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
         dtype = jnp.result_type(float)
         k = consts(dtype)
         hyper = Hyper(*(jnp.asarray(h, dtype) for h in hyper))
@@ -246,9 +254,12 @@ def make_run(static: Static, env: Env):
             sol, info = creps.solve_dual(
                 r_t, phi_t, mask, hyper.epsilon, hyper.eta_min, static.dual_iters
             )
-            new_policy = policy.fit(
+            fitted = policy.fit(
                 phi_t, theta_t, sol.d, state.policy, hyper.ridge, static.covariance_mean
             )
+            # A failed update (non-finite fit) keeps the old policy and is counted.
+            ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(jnp.isfinite(fitted.Sigma))
+            new_policy = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, state.policy)
             metrics = dict(
                 test_error=test_error(new_policy, fparams, k),
                 mean_reward=jnp.sum(jnp.where(jnp.isfinite(r), r, 0.0))
@@ -258,6 +269,7 @@ def make_run(static: Static, env: Env):
                 dual_residual=info.residual,
                 dual_iters=info.n_iter,
                 n_nonfinite=jnp.sum(~jnp.isfinite(r)).astype(jnp.int32),
+                update_failed=~ok,
                 **extra,
             )
             return RunState(new_policy, h, state.feature_params, models), metrics
