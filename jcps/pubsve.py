@@ -97,7 +97,7 @@ def fit(
     shift = jnp.where(jnp.isfinite(shift), shift, 0.0)
     rs = jnp.where(mask, r - shift, 0.0)
     scale = jnp.maximum(jnp.max(rs), 1e-30)
-    Q = (rbf(gamma, s, s) + 1.0 / H) * (mask[:, None] & mask[None, :])
+    Q = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s) + 1.0 / H, 0.0)
     diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
     lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
     Qlam = Q @ lam

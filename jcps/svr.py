@@ -116,7 +116,7 @@ def fit(
     y_std = jnp.sqrt(jnp.sum(jnp.where(mask, (y - y_mean) ** 2, 0.0)) / n)
     y_scale = jnp.where(y_std > 1e-12 * (1 + jnp.abs(y_mean)), y_std, 1.0)
     z = jnp.where(mask, (y - y_mean) / y_scale, 0.0)
-    K = rbf(gamma, s, s) * (mask[:, None] & mask[None, :])
+    K = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s), 0.0)
     # Lipschitz constant of the smooth part: λ_max(K) by power iteration.
     v = jax.lax.fori_loop(
         0, 30, lambda _, v: (K @ v) / jnp.linalg.norm(K @ v + 1e-30), mask.astype(dtype)

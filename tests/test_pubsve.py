@@ -1,0 +1,120 @@
+"""PUBSVE against SciPy's SLSQP on the primal QP; invariants and degenerate data."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from jcps import pubsve
+
+fit = jax.jit(pubsve.fit, static_argnames="max_sweeps")
+
+
+def primal_reference(s, r, H, gamma):
+    """min ½αᵀKα + (H/2)b² s.t. b + Kα ≥ r − min r, by SLSQP; returns V̂ as a function."""
+    n = len(r)
+    K = np.exp(-gamma * ((s[:, None, :] - s[None, :, :]) ** 2).sum(-1))
+    rs = r - r.min()
+    res = minimize(
+        lambda x: 0.5 * x[:n] @ K @ x[:n] + 0.5 * H * x[n] ** 2,
+        np.r_[np.zeros(n), rs.max()],
+        jac=lambda x: np.r_[K @ x[:n], H * x[n]],
+        constraints=[
+            {
+                "type": "ineq",
+                "fun": lambda x: x[n] + K @ x[:n] - rs,
+                "jac": lambda x: np.hstack([K, np.ones((n, 1))]),
+            }
+        ],
+        method="SLSQP",
+        options=dict(maxiter=2000, ftol=1e-13),
+    )
+    alpha, b = res.x[:n], res.x[n]
+    # SLSQP may report a line-search stop at this ftol; what counts is feasibility.
+    assert np.min(b + K @ alpha - rs) > -1e-9
+
+    def predict(x):
+        k = np.exp(-gamma * ((x[:, None, :] - s[None, :, :]) ** 2).sum(-1))
+        return r.min() + b + k @ alpha
+
+    return predict, b
+
+
+@pytest.mark.parametrize("H", [1.0, 100.0, 1e4])
+@pytest.mark.parametrize("M", [1, 2])
+def test_matches_slsqp(H, M):
+    rng = np.random.default_rng(M)
+    n = 40
+    s = rng.uniform(size=(n, M))
+    r = -3 * ((s - 0.4) ** 2).sum(1) - 0.3 * rng.exponential(size=n)
+    ref, _ = primal_reference(s, r, H, 5.0)
+    model, info = fit(
+        jnp.asarray(s), jnp.asarray(r), jnp.ones(n, bool), H, 5.0, tol=1e-11, max_sweeps=50000
+    )
+    test = rng.uniform(size=(100, M))
+    # SOR stops at |Δλ| < 1e-11 · max r; SLSQP at ftol 1e-13: agreement to 1e-5.
+    np.testing.assert_allclose(
+        np.asarray(pubsve.predict(model, jnp.asarray(test))), ref(test), atol=1e-5
+    )
+    assert float(jnp.min(pubsve.predict(model, jnp.asarray(s)) - r)) >= -1e-8
+    assert int(info.sweeps) < 50000
+
+
+def test_offset_limits():
+    rng = np.random.default_rng(0)
+    s = rng.uniform(size=(30, 1))
+    r = np.sin(5 * s[:, 0]) + rng.normal(0, 0.1, 30)
+    b_of = {}
+    for H in (1e-6, 1e6):
+        model, _ = fit(
+            jnp.asarray(s), jnp.asarray(r), jnp.ones(30, bool), H, 5.0, tol=1e-12, max_sweeps=50000
+        )
+        b_of[H] = float(jnp.sum(model.lam) / H)
+    span = r.max() - r.min()
+    assert b_of[1e-6] == pytest.approx(span, rel=1e-3)  # b → max r (shifted) as H → 0
+    assert b_of[1e6] < 1e-3 * span  # b → 0 as H → ∞
+
+
+@pytest.mark.parametrize("case", ["equal", "single", "duplicates", "huge", "tiny"])
+def test_degenerate_data_is_finite_and_an_upper_bound(case):
+    rng = np.random.default_rng(1)
+    s = rng.uniform(size=(25, 1))
+    r = rng.normal(size=25)
+    mask = np.ones(25, bool)
+    if case == "equal":
+        r = np.full(25, 3.0)
+    elif case == "single":
+        mask = np.arange(25) == 4
+    elif case == "duplicates":
+        s[:] = 0.5
+    elif case == "huge":
+        r = r * 1e6
+    elif case == "tiny":
+        r = r * 1e-6
+    model, _ = fit(jnp.asarray(s), jnp.asarray(r), jnp.asarray(mask), 100.0, 5.0)
+    v = np.asarray(pubsve.predict(model, jnp.asarray(s)))
+    assert np.all(np.isfinite(v))
+    scale = np.abs(r[mask]).max() + 1e-300
+    assert np.all(v[mask] >= r[mask] - 1e-4 * scale)
+
+
+def test_incremental_keeps_support_vectors_in_a_fixed_buffer():
+    rng = np.random.default_rng(2)
+    model = pubsve.empty(8, 1, H=100.0, gamma=5.0)
+    for it in range(4):
+        s = jnp.asarray(rng.uniform(size=(20, 1)))
+        r = jnp.asarray(-((np.asarray(s)[:, 0] - 0.5) ** 2) + 0.1 * it)
+        model, info = pubsve.incremental_fit(model, s, r, jnp.ones(20, bool), 100.0, 5.0)
+        assert model.s.shape == (8, 1)
+        assert int(info.overflow) == max(int(info.n_sv) - 8, 0)
+        # The carried support vectors are bounded by the new fit.
+        v = pubsve.predict(model, model.s)
+        assert bool(jnp.all(jnp.where(model.mask, v >= model.r - 1e-4, True)))
+    assert int(jnp.sum(model.mask)) > 0
+
+
+def test_kernel_width_rule():
+    s = jnp.array([[0.0], [1.0], [0.5]])
+    # Pairwise distances 1, 0.5, 0.5: mean 2/3, γ = 10 · 2/3.
+    assert float(pubsve.kernel_width(s, jnp.ones(3, bool))) == pytest.approx(20 / 3)
