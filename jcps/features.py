@@ -31,6 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jcps.kernels import rbf
+
 FEATURE_NAMES = ("constant", "linear", "affine", "quadratic", "cubic", "nystroem")
 _DEGREE = {"constant": 0, "linear": 1, "affine": 1, "quadratic": 2, "cubic": 3}
 
@@ -85,11 +87,6 @@ def _monomials(n_dims: int, degree: int) -> tuple[tuple[int, ...], ...]:
     return tuple(out)
 
 
-def _rbf(gamma, x: Float[Array, "A M"], y: Float[Array, "B M"]) -> Float[Array, "A B"]:
-    sq = jnp.sum((x[:, None, :] - y[None, :, :]) ** 2, axis=-1)
-    return jnp.exp(-gamma * sq)
-
-
 def init(spec: FeatureSpec, key: jax.Array | None, dtype=None) -> NystroemParams | None:
     """Parameters of the feature map: Nyström landmarks and K_cc^{-1/2}; None otherwise.
 
@@ -105,7 +102,7 @@ def init(spec: FeatureSpec, key: jax.Array | None, dtype=None) -> NystroemParams
         if key is None:
             raise ValueError("nystroem features with M > 1 need a key for the landmarks")
         landmarks = jax.random.uniform(key, (spec.n_components, spec.n_context_dims), dtype)
-    K = _rbf(spec.gamma, landmarks, landmarks)
+    K = rbf(spec.gamma, landmarks, landmarks)
     evals, evecs = jnp.linalg.eigh(K)
     # Pseudo-inverse square root: tiny eigenvalues are dropped as in sklearn's Nystroem.
     keep = evals > 1e-12 * jnp.max(evals)
@@ -116,7 +113,7 @@ def init(spec: FeatureSpec, key: jax.Array | None, dtype=None) -> NystroemParams
 def apply(spec: FeatureSpec, params, s: Float[Array, " M"]) -> Float[Array, " F"]:
     """φ(s) for one normalised context."""
     if spec.name == "nystroem":
-        k = _rbf(spec.gamma, s[None, :], params.landmarks)[0]
+        k = rbf(spec.gamma, s[None, :], params.landmarks)[0]
         return jnp.concatenate([jnp.ones((1,), s.dtype), k @ params.normaliser])
     # Integer powers (lax.integer_pow): exact, and 0**0 = 1 for the constant.
     E = exponents(spec)

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps.svr import rbf
+from jcps.kernels import rbf
 
 
 class PubsveModel(NamedTuple):

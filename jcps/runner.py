@@ -294,7 +294,7 @@ def make_run(static: Static, env: Env):
             )
             gamma = jnp.where(hyper.gamma > 0, hyper.gamma, rule)
             upper, p_info = pubsve.incremental_fit(
-                up._replace(gamma=gamma),
+                up,
                 s_new,
                 r_new,
                 ok_new,

@@ -29,6 +29,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from jcps.kernels import rbf
+
 N_BISECT = 40
 
 
@@ -44,14 +46,6 @@ class SVRModel(NamedTuple):
 class SVRInfo(NamedTuple):
     kkt_violation: Float[Array, ""]  # largest violation of the dual's optimality conditions
     n_sv: Float[Array, ""]
-
-
-def rbf(gamma, x: Float[Array, "A M"], y: Float[Array, "B M"]) -> Float[Array, "A B"]:
-    """k(x, y) = exp(−γ‖x − y‖²)."""
-    sq = (
-        jnp.sum(x**2, -1)[:, None] + jnp.sum(y**2, -1)[None, :] - 2.0 * x @ y.T
-    )  # GEMM form: what a GPU does fast
-    return jnp.exp(-gamma * jnp.maximum(sq, 0.0))
 
 
 def _prox(v, t, epsilon, C, mask):

@@ -113,18 +113,19 @@ def run_experiment(
     padded = n_chunks * chunk
     sharding = NamedSharding(Mesh(np.array(devices), ("runs",)), PartitionSpec("runs"))
 
-    def batched(values):  # [G] per grid point -> [padded] per run
-        v = np.repeat(np.asarray(values, dtype=dtype), R)
-        return np.concatenate([v, np.full(padded - batch, v[-1], dtype)])
-
+    # Run i is grid point i // R with seed i % R; the padding repeats the last run.
+    run_index = np.minimum(np.arange(padded), batch - 1)
+    point_of, seed_of = run_index // R, run_index % R
     hyper = runner.Hyper(
         **{
-            name: batched([p.get(name, exp.hyper.get(name, default)) for p in points])
+            name: np.asarray(
+                [p.get(name, exp.hyper.get(name, default)) for p in points], dtype=dtype
+            )[point_of]
             for name, default in runner.Hyper._field_defaults.items()
         }
     )
-    seed_keys = jax.random.split(jax.random.key(exp.seed), R)
-    keys = jnp.concatenate([jnp.tile(seed_keys, G), seed_keys[: padded - batch]])
+    # Common random numbers: the same R seed keys at every grid point.
+    keys = jax.random.split(jax.random.key(exp.seed), R)[seed_of]
     chunks = [
         (
             jax.device_put(
@@ -164,7 +165,13 @@ def run_experiment(
                 continue
         bar.set_postfix_str(f"{name}: compiling")
         static = exp.static(method, ue)
-        run = jax.jit(jax.vmap(runner.make_run(static, env)))
+        run_one = runner.make_run(static, env)
+
+        def run_kept(hyper, key, run_one=run_one):  # only what is saved leaves the device
+            state, metrics = run_one(hyper, key)
+            return state.policy, metrics
+
+        run = jax.jit(jax.vmap(run_kept))
         t0 = time.perf_counter()
         compiled = run.lower(*chunks[0]).compile()
         t1 = time.perf_counter()
@@ -175,7 +182,7 @@ def run_experiment(
                 f"{static.n_episodes} episodes each"
             )
             outs.append(jax.device_get(jax.block_until_ready(compiled(h_chunk, k_chunk))))
-        state, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
+        final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
         t2 = time.perf_counter()
 
         def grid_shape(x):
@@ -184,8 +191,8 @@ def run_experiment(
 
         arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
         arrays |= {
-            "W": grid_shape(state.policy.W),
-            "Sigma": grid_shape(state.policy.Sigma),
+            "W": grid_shape(final_policy.W),
+            "Sigma": grid_shape(final_policy.Sigma),
             "episodes": runner.episodes(static),
             "config_hash": np.array(digest),
         }

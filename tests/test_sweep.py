@@ -126,3 +126,14 @@ def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
     made = figures.draw_all(tmp_path / "res", tmp_path / "figs")
     names = {p.name for p in made}
     assert {"fig2a_rastrigin_landscape.png", "fig2b_rastrigin_learning_curves.pdf"} <= names
+
+
+def test_chunked_sweep_equals_one_call(tiny, tmp_path):
+    # max_batch = 5 over 2 x 3 runs: two chunks and 4 padded runs (more than R = 3).
+    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    tiny.write_text(TINY.replace('dtype = "float64"', 'dtype = "float64"\nmax_batch = 5'))
+    chunked = sweep.run_experiment(config.load(tiny), tmp_path / "chunked", progress=False)
+    for name in ("creps__ue50.npz", "creps__ue100.npz"):
+        a, b = results.load_npz(one / name), results.load_npz(chunked / name)
+        for k in ("test_error", "W", "Sigma", "eta"):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
