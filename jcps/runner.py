@@ -63,9 +63,9 @@ class Static:
     method: str = "creps"
     covariance_mean: str = "old"
     dual_iters: int = 20
-    pubsve_capacity: int = 256
-    pubsve_max_sweeps: int = 200
-    pubsve_tol: float = 1e-5
+    pubsve_capacity: int = 64
+    pubsve_max_sweeps: int = 50
+    pubsve_tol: float = 1e-4
     svr_max_samples: int = 5000
     svr_iters: int = 300
 
