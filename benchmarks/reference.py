@@ -116,3 +116,92 @@ def rastrigin_reward(params, s, a):
     z = np.sqrt(10.0) ** frac * x
     f = 10 * (D - np.sum(np.cos(2 * np.pi * z))) + np.sum(z**2)
     return -f + s @ V @ s / (10.0 * M)
+
+
+def rbf(gamma, x, y):
+    """exp(−γ‖x − y‖²) for row-vector sets."""
+    return np.exp(-gamma * ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1))
+
+
+def sor_pubsve(s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None):
+    """Projected SOR on the PUBSVE dual, one coordinate at a time in Python (SPEC §3).
+
+    Returns (λ, shift, sweeps)."""
+    shift = r.min()
+    rs = r - shift
+    Q = rbf(gamma, s, s) + 1.0 / H
+    lam = np.zeros(len(r)) if lam0 is None else np.maximum(lam0, 0.0).copy()
+    Qlam = Q @ lam
+    scale = max(rs.max(), 1e-30)
+    for sweep in range(1, max_sweeps + 1):
+        change = 0.0
+        for i in range(len(r)):
+            new = max(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / Q[i, i])
+            delta = new - lam[i]
+            if delta != 0.0:
+                lam[i] = new
+                Qlam += delta * Q[:, i]
+                change = max(change, abs(delta))
+        if change <= tol * scale:
+            break
+    return lam, shift, sweep
+
+
+def acreps_loop(
+    reward,
+    n_episodes,
+    update_every,
+    epsilon,
+    rng,
+    n_samples_per_update=200,
+    ridge=1e-10,
+    sigma0=1.0,
+    tau=10.0,
+    H=100.0,
+    svr_max_samples=5000,
+    context_box=(-5.0, 5.0),
+    action_box=(-5.0, 5.0),
+):
+    """aC-REPS on a 1-D-context, 1-D-action task, one episode at a time (the baseline):
+    NumPy SOR for PUBSVE on new samples + support vectors, sklearn's SVR on the history
+    (subsampled), the softmax draw without replacement, then C-REPS. Returns (W, Σ)."""
+    from sklearn.svm import SVR
+
+    lo, hi = context_box
+    W = np.zeros((1, 3))
+    Sigma = np.eye(1) * sigma0**2
+    S, P, T, R = [], [], [], []
+    sv_s, sv_r, sv_lam = np.zeros((0, 1)), np.zeros(0), np.zeros(0)
+    for episode in range(1, n_episodes + 1):
+        s = rng.uniform(lo, hi)
+        u = (s - lo) / (hi - lo)
+        phi = quadratic_features(u)
+        a = np.clip(rng.multivariate_normal(W @ phi, Sigma), *action_box)
+        S.append([u]), P.append(phi), T.append(a), R.append(reward(s, a))
+        if episode % update_every:
+            continue
+        s_all, r_all = np.array(S), np.array(R)
+        s_train = np.vstack([sv_s, s_all[-update_every:]])
+        r_train = np.concatenate([sv_r, r_all[-update_every:]])
+        d = np.sqrt(((s_train[:, None] - s_train[None]) ** 2).sum(-1))
+        gamma = 10.0 * d[~np.eye(len(d), dtype=bool)].mean()
+        lam0 = np.concatenate([sv_lam, np.zeros(update_every)])
+        lam, shift, _ = sor_pubsve(s_train, r_train, H, gamma, lam0=lam0)
+        keep = lam > 0
+        sv_s, sv_r, sv_lam = s_train[keep], r_train[keep], lam[keep]
+        upper = shift + lam.sum() / H + rbf(gamma, s_all, s_train) @ lam
+        sub = rng.choice(len(r_all), min(len(r_all), svr_max_samples), replace=False)
+        mean, std = r_all[sub].mean(), max(r_all[sub].std(), 1e-12)
+        model = SVR(kernel="rbf", gamma=gamma, C=1.0, epsilon=0.1)
+        model.fit(s_all[sub], (r_all[sub] - mean) / std)
+        level = mean + std * model.predict(s_all)
+        r_bar = (r_all - level) / np.maximum(upper - level, 1e-12)
+        logits = tau * r_bar
+        p = np.exp(logits - logits.max())
+        k = min(len(r_all), n_samples_per_update)
+        idx = rng.choice(len(r_all), k, replace=False, p=p / p.sum())
+        Pt, Tt, Rt = np.array(P)[idx], np.array(T)[idx], r_all[idx]
+        _, _, w, _ = solve_creps_dual(Rt, Pt, epsilon)
+        W, Sigma = weighted_fit(Pt, Tt, w, ridge, Pt @ W.T)
+        Sigma += 1e-12 * np.eye(1)
+    return W, Sigma

@@ -21,12 +21,13 @@ from jcps import envs, runner
 from jcps.features import FeatureSpec
 
 
-def bench_reference(n_episodes: int, update_every: int) -> dict:
-    """(a) C-REPS one episode at a time in NumPy/SciPy, one run (the authors' style)."""
+def bench_reference(n_episodes: int, update_every: int, method: str = "creps") -> dict:
+    """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style)."""
     env = envs.make("rastrigin")
     rng = np.random.default_rng(0)
+    loop = reference.creps_loop if method == "creps" else reference.acreps_loop
     t0 = time.perf_counter()
-    reference.creps_loop(
+    loop(
         lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a),
         n_episodes,
         update_every,
@@ -37,13 +38,14 @@ def bench_reference(n_episodes: int, update_every: int) -> dict:
     return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
 
 
-def bench_jcps(n_runs: int, n_episodes: int, update_every: int) -> dict:
+def bench_jcps(n_runs: int, n_episodes: int, update_every: int, method: str = "creps") -> dict:
     """(b) jcps: n_runs seeds vmapped in one jitted run."""
     env = envs.make("rastrigin")
     static = runner.Static(
         FeatureSpec("quadratic", 1),
         n_updates=runner.n_updates_for(n_episodes, update_every),
         update_every=update_every,
+        method=method,
     )
     run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
     keys = jax.random.split(jax.random.key(0), n_runs)
@@ -78,33 +80,41 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     device = jax.devices()[0]
     print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
-    ref = bench_reference(args.ref_episodes, args.update_every)
-    ours = bench_jcps(args.runs, args.episodes, args.update_every)
-    ratio = ours["episodes_per_s"] / ref["episodes_per_s"]
+    rows = {}
+    for method, label in (("creps", "C-REPS"), ("acreps", "aC-REPS")):
+        ref = bench_reference(args.ref_episodes, args.update_every, method)
+        # aC-REPS's cost per episode grows with the history: both sides get the same length.
+        n_ours = args.episodes if method == "creps" else args.ref_episodes
+        ours = bench_jcps(args.runs, n_ours, args.update_every, method)
+        rows[method] = {
+            "reference": ref,
+            "jcps": ours,
+            "ratio": ours["episodes_per_s"] / ref["episodes_per_s"],
+        }
     print(
-        "\nC-REPS on the contextual Rastrigin (update every "
-        f"{args.update_every}, N_upd = 200, eps = 1)"
-    )
-    print(f"{'implementation':44} {'runs':>5} {'episodes':>10} {'s':>8} {'episodes/s':>12}")
-    print(
-        f"{'(a) NumPy/SciPy loop, one episode at a time':44} {1:>5} {ref['episodes']:>10} "
-        f"{ref['seconds']:>8.2f} {ref['episodes_per_s']:>12,.0f}"
+        f"\ncontextual Rastrigin, update every {args.update_every}, N_upd = 200, eps = 1; "
+        f"reference {args.ref_episodes} episodes; jcps C-REPS {args.episodes}, "
+        f"aC-REPS {args.ref_episodes} episodes a run"
     )
     print(
-        f"{'(b) jcps, seeds vmapped, one jit':44} {ours['runs']:>5} {ours['episodes']:>10} "
-        f"{ours['seconds']:>8.2f} {ours['episodes_per_s']:>12,.0f}"
+        f"{'method':8} {'implementation':40} {'runs':>5} {'s':>8} {'episodes/s':>12} "
+        f"{'compile s':>10}"
     )
-    print(
-        f"ratio (b)/(a): {ratio:,.0f}x   (jcps compile time {ours['compile_s']:.1f} s, "
-        "not in the ratio)"
-    )
+    for method, row in rows.items():
+        ref, ours = row["reference"], row["jcps"]
+        print(
+            f"{method:8} {'(a) NumPy/SciPy/sklearn, one episode':40} {1:>5} "
+            f"{ref['seconds']:>8.2f} {ref['episodes_per_s']:>12,.0f} {'':>10}"
+        )
+        print(
+            f"{method:8} {'(b) jcps, seeds vmapped, one jit':40} {ours['runs']:>5} "
+            f"{ours['seconds']:>8.2f} {ours['episodes_per_s']:>12,.0f} "
+            f"{ours['compile_s']:>10.1f}"
+        )
+        print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(
-            json.dumps(
-                {"device": str(device), "reference": ref, "jcps": ours, "ratio": ratio}, indent=2
-            )
-        )
+        Path(args.out).write_text(json.dumps({"device": str(device), **rows}, indent=2))
     return 0
 
 

@@ -53,6 +53,7 @@ _ALGORITHM_KEYS = {
     "pubsve_tol": float,
     "svr_max_samples": int,
     "svr_iters": int,
+    "svr_landmarks": int,
 }
 _HYPER_KEYS = {name: float for name in runner.Hyper._fields}
 _SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")

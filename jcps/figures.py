@@ -101,10 +101,46 @@ def learning_curves(
     return _save(fig, out, stem)
 
 
+def pubsve_toy(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 1: four incremental PUBSVE iterations on 1-D toy data."""
+    d = results.load_npz(Path(folder) / "iterations.npz")
+    n = int(d["n_iterations"])
+    fig, axes = plt.subplots(1, n, figsize=(2.3 * n, 2.4), sharey=True)
+    for k, ax in enumerate(np.atleast_1d(axes)):
+        ax.fill_between(d["grid"], d["V"] - 1.5, d["V"], color="0.93", lw=0)
+        ax.plot(
+            d[f"k{k}_forgotten_s"],
+            d[f"k{k}_forgotten_r"],
+            "x",
+            color="0.6",
+            ms=3,
+            label="forgotten samples",
+        )
+        ax.plot(
+            d[f"k{k}_carried_s"],
+            d[f"k{k}_carried_r"],
+            "o",
+            mfc="none",
+            mec="k",
+            ms=8,
+            label="retained support vectors",
+        )
+        ax.plot(d[f"k{k}_new_s"], d[f"k{k}_new_r"], ".", color="k", ms=5, label="new samples")
+        ax.plot(d["grid"], d[f"k{k}_upper"], "-", color="tab:red", lw=1.3, label="PUBSVE V̂")
+        ax.plot(d["grid"], d[f"k{k}_level"], "--", color="tab:blue", lw=1.2, label="SVR r̃")
+        ax.set_title(f"iteration {k + 1}")
+        ax.set_xlabel("context s")
+    np.atleast_1d(axes)[0].set_ylabel("reward")
+    np.atleast_1d(axes)[-1].legend(fontsize=6, loc="lower right")
+    return _save(fig, out, stem)
+
+
 def draw_all(results_root: Path, out: Path) -> list[Path]:
     """Every figure whose results exist under ``results_root``."""
     results_root = Path(results_root)
     made: list[Path] = []
+    if (results_root / "pubsve_toy" / "iterations.npz").exists():
+        made += pubsve_toy(results_root / "pubsve_toy", out, "fig1_pubsve_incremental")
     rastrigin = results_root / "rastrigin"
     if (rastrigin / "landscape.npz").exists():
         made += landscape(rastrigin, out, "fig2a_rastrigin_landscape")

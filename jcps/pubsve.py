@@ -37,6 +37,10 @@ from jaxtyping import Array, Bool, Float, Int
 
 from jcps.kernels import rbf
 
+# Coordinate steps per loop iteration: the sweep is sequential, so loop overhead,
+# not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
+UNROLL = 8
+
 
 class PubsveModel(NamedTuple):
     s: Float[Array, "n M"]  # training contexts
@@ -111,7 +115,9 @@ def fit(
 
     def sweep(carry):
         lam, Qlam, _, k = carry
-        lam, Qlam, change = jax.lax.fori_loop(0, n, coordinate, (lam, Qlam, jnp.zeros((), dtype)))
+        lam, Qlam, change = jax.lax.fori_loop(
+            0, n, coordinate, (lam, Qlam, jnp.zeros((), dtype)), unroll=UNROLL
+        )
         return lam, Qlam, change, k + 1
 
     def not_done(carry):

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from jcps import config, figures, sweep
+from jcps import config, figures, illustrations, sweep
 
 EXPERIMENTS = ("rastrigin",)
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    illustrations.write(root / "pubsve_toy")
     for exp in exps:
         t = time.perf_counter()
         sweep.run_experiment(exp, root / exp.name, resume=True)

@@ -54,6 +54,8 @@ class Static:
         pubsve_max_sweeps, pubsve_tol: the SOR budget and stopping rule.
         svr_max_samples: the SVR's uniform subsample of the history (reservoir).
         svr_iters: proximal-gradient iterations per SVR fit (warm-started).
+        svr_landmarks: Nyström landmarks of the SVR's kernel (a grid over the
+            normalised context box); 0 uses the exact kernel.
     """
 
     features: FeatureSpec
@@ -68,10 +70,13 @@ class Static:
     pubsve_tol: float = 1e-4
     svr_max_samples: int = 5000
     svr_iters: int = 300
+    svr_landmarks: int = 64
 
     def __post_init__(self):
         ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
         ints += ("pubsve_capacity", "pubsve_max_sweeps", "svr_max_samples", "svr_iters")
+        if not isinstance(self.svr_landmarks, int) or self.svr_landmarks < 0:
+            raise ValueError(f"svr_landmarks must be an integer >= 0, got {self.svr_landmarks!r}")
         for name in ints:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
@@ -179,6 +184,7 @@ def make_run(static: Static, env: Env):
         )
     spec = static.features
     ue, n_upd, cap = static.update_every, static.n_samples_per_update, static.history_capacity
+    n_svr = min(static.svr_max_samples, cap)  # the reservoir never outgrows the history
     M, N = env.n_context_dims, env.n_action_dims
 
     def consts(dtype):
@@ -317,6 +323,7 @@ def make_run(static: Static, env: Env):
                 hyper.svr_epsilon,
                 static.svr_iters,
                 jnp.where(changed, 0.0, models.svr_beta),
+                svr_landmarks,
             )
             hist_ok = (jnp.arange(cap) < h.n) & jnp.isfinite(h.r)
             r_hist = jnp.where(hist_ok, h.r, 0.0)
@@ -339,12 +346,14 @@ def make_run(static: Static, env: Env):
             )
             return RewardModels(upper, index, level.beta), idx, mask, extra
 
-        models0 = None
+        models0 = svr_landmarks = None
+        if static.svr_landmarks > 0:
+            svr_landmarks = svr.grid_landmarks(static.svr_landmarks, M, dtype)
         if static.method == "acreps":
             models0 = RewardModels(
                 pubsve.empty(static.pubsve_capacity, M, dtype=dtype),
-                jnp.full(static.svr_max_samples, -1, jnp.int32),
-                jnp.zeros(static.svr_max_samples, dtype),
+                jnp.full(n_svr, -1, jnp.int32),
+                jnp.zeros(n_svr, dtype),
             )
         state0 = RunState(pol, history, fparams, models0)
         err0 = test_error(pol, fparams, k)

@@ -10,6 +10,12 @@ GPU speed) and a proximal step whose equality constraint is met by bisection on
 its multiplier. The intercept b comes from the KKT conditions of the free support
 vectors. Warm starts: ``fit`` takes the previous β.
 
+Optionally (``landmarks``) the kernel is replaced by its Nyström approximation
+K ≈ ZZᵀ, Z = K_nm K_mm^{-1/2} (Williams & Seeger 2001): a matrix-vector product
+then costs 2nm instead of n², and no n × n matrix is stored. On 1-D and 2-D
+contexts with the paper's smooth kernel widths, a grid of landmarks over the
+normalised context box reproduces the exact fit (tests compare both with sklearn).
+
 Rewards are standardised (z-score) before the fit and mapped back (SPEC §4).
 
 Example:
@@ -31,7 +37,7 @@ from jaxtyping import Array, Bool, Float
 
 from jcps.kernels import rbf
 
-N_BISECT = 40
+N_BISECT = 30  # brackets shrink by 2^-30: below float32 resolution
 
 
 class SVRModel(NamedTuple):
@@ -41,6 +47,9 @@ class SVRModel(NamedTuple):
     y_mean: Float[Array, ""]
     y_scale: Float[Array, ""]
     gamma: Float[Array, ""]
+    landmarks: Float[Array, "m M"] | None = None  # Nyström landmarks (None: exact kernel)
+    normaliser: Float[Array, "m m"] | None = None  # K_mm^{-1/2}
+    w: Float[Array, " m"] | None = None  # Zᵀβ, the weights of the Nyström features
 
 
 class SVRInfo(NamedTuple):
@@ -89,6 +98,7 @@ def fit(
     epsilon=0.1,
     n_iter: int = 300,
     beta0: Float[Array, " n"] | None = None,
+    landmarks: Float[Array, "m M"] | None = None,
 ) -> tuple[SVRModel, SVRInfo]:
     """Fit ε-SVR on the unmasked samples (standardised y), warm-started from ``beta0``.
 
@@ -100,6 +110,7 @@ def fit(
         C, epsilon: the SVR's box and tube (sklearn's defaults).
         n_iter: proximal-gradient iterations (static).
         beta0: previous dual coefficients (standardised units) for a warm start.
+        landmarks: Nyström landmarks; None uses the exact n × n kernel.
 
     Returns:
         ``(SVRModel, SVRInfo)``; never raises inside jit.
@@ -110,25 +121,37 @@ def fit(
     y_std = jnp.sqrt(jnp.sum(jnp.where(mask, (y - y_mean) ** 2, 0.0)) / n)
     y_scale = jnp.where(y_std > 1e-12 * (1 + jnp.abs(y_mean)), y_std, 1.0)
     z = jnp.where(mask, (y - y_mean) / y_scale, 0.0)
-    K = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s), 0.0)
+    if landmarks is None:
+        K = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s), 0.0)
+        normaliser = Z = None
+
+        def matvec(v):
+            return K @ v
+    else:
+        normaliser = nystroem_normaliser(gamma, landmarks)
+        Z = jnp.where(mask[:, None], rbf(gamma, s, landmarks) @ normaliser, 0.0)
+
+        def matvec(v):
+            return Z @ (Z.T @ v)
+
     # Lipschitz constant of the smooth part: λ_max(K) by power iteration.
     v = jax.lax.fori_loop(
-        0, 30, lambda _, v: (K @ v) / jnp.linalg.norm(K @ v + 1e-30), mask.astype(dtype)
+        0, 30, lambda _, v: matvec(v) / jnp.linalg.norm(matvec(v) + 1e-30), mask.astype(dtype)
     )
-    L = jnp.maximum(v @ (K @ v) / jnp.maximum(v @ v, 1e-30), 1e-12) * 1.01
+    L = jnp.maximum(v @ matvec(v) / jnp.maximum(v @ v, 1e-30), 1e-12) * 1.01
     t = 1.0 / L
     C = jnp.asarray(C, dtype)
     epsilon = jnp.asarray(epsilon, dtype)
 
     def objective(beta):
-        return 0.5 * beta @ (K @ beta) - z @ beta + epsilon * jnp.sum(jnp.abs(beta))
+        return 0.5 * beta @ matvec(beta) - z @ beta + epsilon * jnp.sum(jnp.abs(beta))
 
     beta = jnp.zeros_like(z) if beta0 is None else jnp.where(mask, beta0, 0.0)
     beta, _ = _prox(beta, 0.0, epsilon, C, mask)  # make the warm start feasible
 
     def step(carry, _):
         beta, w, momentum, f_old = carry
-        new, mu = _prox(w - t * (K @ w - z), t, epsilon, C, mask)
+        new, mu = _prox(w - t * (matvec(w) - z), t, epsilon, C, mask)
         f_new = objective(new)
         restart = f_new > f_old  # adaptive restart (O'Donoghue & Candès 2015)
         m_next = jnp.where(restart, 1.0, 0.5 * (1 + jnp.sqrt(1 + 4 * momentum**2)))
@@ -140,7 +163,7 @@ def fit(
 
     # Intercept from the KKT conditions: f(s_i) = z_i − ε sign(β_i) on free SVs;
     # without free SVs, the middle of the interval the bounded ones allow.
-    grad = K @ beta - z  # = −(z − Kβ)
+    grad = matvec(beta) - z  # = −(z − Kβ)
     free = mask & (jnp.abs(beta) > 1e-8 * C) & (jnp.abs(beta) < C * (1 - 1e-6))
     b_free = jnp.sum(jnp.where(free, -grad - epsilon * jnp.sign(beta), 0.0)) / jnp.maximum(
         jnp.sum(free), 1
@@ -152,7 +175,7 @@ def fit(
     b_lo = jnp.max(jnp.where(beta < C * (1 - 1e-6), lo, -jnp.inf))
     b_mid = jnp.where(jnp.isfinite(b_hi) & jnp.isfinite(b_lo), 0.5 * (b_hi + b_lo), mus[-1] / t)
     b = jnp.where(jnp.any(free), b_free, b_mid)
-    resid = jnp.where(mask, z - (K @ beta + b), 0.0)
+    resid = jnp.where(mask, z - (matvec(beta) + b), 0.0)
     viol = jnp.where(beta > -C * (1 - 1e-6), jnp.maximum(0, -resid - epsilon), 0.0) + jnp.where(
         beta < C * (1 - 1e-6), jnp.maximum(0, resid - epsilon), 0.0
     )
@@ -160,10 +183,31 @@ def fit(
         kkt_violation=jnp.max(jnp.where(mask, viol, 0.0)),
         n_sv=jnp.sum(jnp.abs(beta) > 0).astype(dtype),
     )
-    return SVRModel(s, beta, b, y_mean, y_scale, jnp.asarray(gamma, dtype)), info
+    gamma = jnp.asarray(gamma, dtype)
+    w = None if Z is None else Z.T @ beta
+    return SVRModel(s, beta, b, y_mean, y_scale, gamma, landmarks, normaliser, w), info
 
 
 def predict(model: SVRModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     """r̃(s) in the rewards' units."""
-    z = rbf(model.gamma, s, model.s) @ model.beta + model.b
+    if model.landmarks is None:
+        z = rbf(model.gamma, s, model.s) @ model.beta + model.b
+    else:
+        z = rbf(model.gamma, s, model.landmarks) @ (model.normaliser @ model.w) + model.b
     return model.y_mean + model.y_scale * z
+
+
+def nystroem_normaliser(gamma, landmarks: Float[Array, "m M"]) -> Float[Array, "m m"]:
+    """K_mm^{-1/2} by eigendecomposition, eigenvalues below 1e-7 · max dropped."""
+    evals, evecs = jnp.linalg.eigh(rbf(gamma, landmarks, landmarks))
+    keep = evals > 1e-7 * jnp.max(evals)
+    inv_sqrt = jnp.where(keep, 1.0 / jnp.sqrt(jnp.where(keep, evals, 1.0)), 0.0)
+    return (evecs * inv_sqrt) @ evecs.T
+
+
+def grid_landmarks(n_landmarks: int, n_context_dims: int, dtype=None) -> Float[Array, "m M"]:
+    """About ``n_landmarks`` points on a regular grid over [0, 1]^M (at least 2 per axis)."""
+    per_axis = max(2, round(n_landmarks ** (1.0 / n_context_dims)))
+    axis = jnp.linspace(0.0, 1.0, per_axis, dtype=dtype or jnp.result_type(float))
+    mesh = jnp.meshgrid(*([axis] * n_context_dims), indexing="ij")
+    return jnp.stack([m.reshape(-1) for m in mesh], axis=-1)

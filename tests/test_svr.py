@@ -10,8 +10,17 @@ from sklearn.svm import SVR
 from jcps import acreps, svr
 
 
-@pytest.mark.parametrize(("n", "M", "gamma"), [(200, 1, 3.0), (1000, 2, 10.0), (5000, 1, 3.3)])
-def test_matches_sklearn(n, M, gamma):
+@pytest.mark.parametrize(
+    ("n", "M", "gamma", "n_landmarks"),
+    [
+        (200, 1, 3.0, 0),
+        (1000, 2, 10.0, 0),
+        (5000, 1, 3.3, 0),
+        (5000, 1, 3.3, 64),
+        (5000, 2, 5.0, 100),
+    ],
+)
+def test_matches_sklearn(n, M, gamma, n_landmarks):
     rng = np.random.default_rng(n)
     s = rng.uniform(size=(n, M))
     y = 2 * np.sin(6 * s.sum(1)) - 0.3 * rng.exponential(size=n) + 3
@@ -19,12 +28,14 @@ def test_matches_sklearn(n, M, gamma):
     ref = SVR(kernel="rbf", gamma=gamma, C=1.0, epsilon=0.1, tol=1e-6).fit(s, z)
     test = rng.uniform(size=(200, M))
     expected = ref.predict(test) * y.std() + y.mean()
+    landmarks = svr.grid_landmarks(n_landmarks, M) if n_landmarks else None
     model, info = jax.jit(svr.fit, static_argnames="n_iter")(
-        jnp.asarray(s), jnp.asarray(y), jnp.ones(n, bool), gamma, n_iter=2000
+        jnp.asarray(s), jnp.asarray(y), jnp.ones(n, bool), gamma, n_iter=2000, landmarks=landmarks
     )
     got = np.asarray(svr.predict(model, jnp.asarray(test)))
     # Proximal gradient converges sublinearly on RBF Gram matrices: 2000 iterations
-    # give predictions within 2 % of the targets' spread (sklearn's tube is 10 %).
+    # give predictions within 2 % of the targets' spread (sklearn's tube is 10 %),
+    # with the exact kernel and with a Nyström grid of landmarks alike.
     assert np.abs(got - expected).max() < 0.02 * y.std()
     assert float(info.kkt_violation) < 0.05
 
