@@ -133,7 +133,9 @@ def sor_pubsve(s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None):
     lam = np.zeros(len(r)) if lam0 is None else np.maximum(lam0, 0.0).copy()
     Qlam = Q @ lam
     scale = max(rs.max(), 1e-30)
-    for sweep in range(1, max_sweeps + 1):
+    sweeps = 0
+    while sweeps < max_sweeps:
+        sweeps += 1
         change = 0.0
         for i in range(len(r)):
             new = max(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / Q[i, i])
@@ -144,7 +146,7 @@ def sor_pubsve(s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None):
                 change = max(change, abs(delta))
         if change <= tol * scale:
             break
-    return lam, shift, sweep
+    return lam, shift, sweeps
 
 
 def acreps_loop(

@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     device = jax.devices()[0]
     print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
     rows = {}
-    for method, label in (("creps", "C-REPS"), ("acreps", "aC-REPS")):
+    for method in ("creps", "acreps"):
         ref = bench_reference(args.ref_episodes, args.update_every, method)
         # aC-REPS's cost per episode grows with the history: both sides get the same length.
         n_ours = args.episodes if method == "creps" else args.ref_episodes
