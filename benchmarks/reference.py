@@ -207,3 +207,34 @@ def acreps_loop(
         W, Sigma = weighted_fit(Pt, Tt, w, ridge, Pt @ W.T)
         Sigma += 1e-12 * np.eye(1)
     return W, Sigma
+
+
+CATAPULT_TERRAIN = np.array(
+    [[0, 0], [2, -0.5], [3, 0.5], [4, 0.25], [5, 2.5], [7, 0], [10, 0.5], [15, 0]], dtype=float
+)
+
+
+def catapult_hit(theta, v, dx=1e-3, g=9.8):
+    """Hit point by stepping along x in steps of ``dx`` and bisecting the first crossing
+    of the drag-free trajectory below the terrain (independent of the closed form)."""
+    theta = float(np.clip(theta, 0.0, np.pi / 2))
+    v = float(np.clip(v, 5.0, 10.0))
+    cos = max(np.cos(theta), 1e-12)
+
+    def gap(x):  # trajectory minus terrain
+        y = x * np.tan(theta) - g * x**2 / (2 * v**2 * cos**2)
+        return y - np.interp(x, CATAPULT_TERRAIN[:, 0], CATAPULT_TERRAIN[:, 1])
+
+    # Every shot lands before it falls to the terrain's lowest point (y = −0.5);
+    # steep shots land within a tiny distance, so the step scales with that bound.
+    tan, c = np.tan(theta), g / (2 * v**2 * cos**2)
+    x_max = (tan + np.sqrt(tan**2 + 2 * c)) / (2 * c)
+    step = min(dx, x_max / 1e4)
+    x = np.arange(1, int(1.01 * x_max / step) + 2) * step
+    below = np.nonzero(gap(x) < 0)[0]
+    i = below[0]
+    lo, hi = (x[i - 1] if i > 0 else 0.0), x[i]
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if gap(mid) >= 0 and mid > 0 else (lo, mid)
+    return 0.5 * (lo + hi)
