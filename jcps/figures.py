@@ -16,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from scipy import stats
 
 from jcps import results
 
@@ -135,6 +136,74 @@ def pubsve_toy(folder: Path, out: Path, stem: str) -> list[Path]:
     return _save(fig, out, stem)
 
 
+def terrain(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 3(a): the terrain with the best shots at a few targets."""
+    d = results.load_npz(Path(folder) / "terrain.npz")
+    fig, ax = plt.subplots(figsize=(4.6, 2.4))
+    t = d["terrain"]
+    ax.fill_between(t[:, 0], t[:, 1], -1.0, color="0.8", lw=0)
+    ax.plot(t[:, 0], t[:, 1], color="0.3", lw=1)
+    for i, s in enumerate(d["targets"]):
+        keep = d["x"] <= d["hits"][i]
+        theta, v = d["actions"][i]
+        ax.plot(
+            d["x"][keep],
+            d["shots"][i][keep],
+            lw=1,
+            label=f"s = {s:.1f}: θ = {theta:.2f}, v = {v:.2f}",
+        )
+        ax.plot([s], [np.interp(s, t[:, 0], t[:, 1])], "kv", ms=4)
+    ax.set_xlim(0, 12)
+    ax.set_ylim(-1, 6)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("height [m]")
+    ax.legend(fontsize=6, loc="upper right")
+    ax.set_title("Catapult: terrain and the best shot per target", fontsize=8)
+    return _save(fig, out, stem)
+
+
+def wilcoxon_table(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 3(b): paired Wilcoxon signed-rank tests (same seeds) of aC-REPS against
+    C-REPS on the final test error, per configuration: + better, o n.s., − worse."""
+    manifest, runs = results.load_runs(folder)
+    ues = manifest["config"]["grid"]["update_every"]
+    eps = manifest["config"]["grid"]["epsilon"]
+    rows, table = [], np.full((len(ues), len(eps)), "", dtype=object)
+    for i, ue in enumerate(ues):
+        if ("creps", ue) not in runs or ("acreps", ue) not in runs:
+            continue
+        c, a = runs[("creps", ue)], runs[("acreps", ue)]
+        for j, e in enumerate(eps):
+            x, y = a["test_error"][j, :, -1], c["test_error"][j, :, -1]
+            p = stats.wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+            better = np.median(x - y) < 0
+            mark = "o" if p >= 0.05 else ("+" if better else "−")
+            table[i, j] = mark
+            rows.append(
+                {
+                    "update_every": ue,
+                    "epsilon": e,
+                    "p_value": p,
+                    "result": mark,
+                    "acreps_median": float(np.median(x)),
+                    "creps_median": float(np.median(y)),
+                }
+            )
+    results.save_csv(Path(out) / f"{stem}.csv", rows)
+    fig, ax = plt.subplots(figsize=(3.4, 1.4))
+    ax.axis("off")
+    tab = ax.table(
+        cellText=table.tolist(),
+        rowLabels=[f"update every {u}" for u in ues],
+        colLabels=[f"ε = {e:g}" for e in eps],
+        loc="center",
+        cellLoc="center",
+    )
+    tab.scale(1, 1.3)
+    ax.set_title(f"aC-REPS vs C-REPS (Wilcoxon, p < 0.05)\n{_scale_note(manifest)}", fontsize=7)
+    return [*_save(fig, out, stem), Path(out) / f"{stem}.csv"]
+
+
 def draw_all(results_root: Path, out: Path) -> list[Path]:
     """Every figure whose results exist under ``results_root``."""
     results_root = Path(results_root)
@@ -148,6 +217,12 @@ def draw_all(results_root: Path, out: Path) -> list[Path]:
         made += learning_curves(
             rastrigin, out, "fig2b_rastrigin_learning_curves", "Contextual Rastrigin"
         )
+    catapult = results_root / "catapult"
+    if (catapult / "terrain.npz").exists():
+        made += terrain(catapult, out, "fig3a_catapult_terrain")
+    if (catapult / "manifest.json").exists():
+        made += wilcoxon_table(catapult, out, "fig3b_catapult_wilcoxon")
+        made += learning_curves(catapult, out, "fig3c_catapult_learning_curves", "Catapult")
     return made
 
 

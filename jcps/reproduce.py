@@ -15,7 +15,7 @@ from pathlib import Path
 
 from jcps import config, figures, illustrations, sweep
 
-EXPERIMENTS = ("rastrigin",)
+EXPERIMENTS = ("rastrigin", "catapult")
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -64,16 +64,6 @@ def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _landscape(env, jax, jnp):
-    """Reward over (s, a) and the best action per context, for 1-D by 1-D tasks."""
-    s = np.linspace(env.context_low[0], env.context_high[0], 201)
-    a = np.linspace(env.action_low[0], env.action_high[0], 801)
-    S, A = np.meshgrid(s, a, indexing="ij")
-    r = jax.vmap(env.reward_fn)(jnp.asarray(S.reshape(-1, 1)), jnp.asarray(A.reshape(-1, 1)))
-    r = np.asarray(r).reshape(S.shape)
-    return dict(s=s, a=a, reward=r, a_best=a[np.argmax(r, axis=1)])
-
-
 def run_experiment(
     exp: config.Experiment,
     out: str | Path,
@@ -210,8 +200,9 @@ def run_experiment(
         bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
         results.save_json(manifest_path, manifest)
 
-    if env.n_context_dims == 1 and env.n_action_dims == 1:
-        results.save_npz(out / "landscape.npz", **_landscape(env, jax, jnp))
+    if env.figure_data is not None:
+        for stem, arrays in env.figure_data().items():
+            results.save_npz(out / f"{stem}.npz", **arrays)
     results.save_json(manifest_path, manifest)
     manifest, runs = results.load_runs(out)
     rows = results.summarise(manifest, runs)

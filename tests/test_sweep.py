@@ -137,3 +137,41 @@ def test_chunked_sweep_equals_one_call(tiny, tmp_path):
         a, b = results.load_npz(one / name), results.load_npz(chunked / name)
         for k in ("test_error", "W", "Sigma", "eta"):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
+
+
+CATAPULT = """
+[experiment]
+name = "catapult"
+env = "catapult"
+methods = ["creps", "acreps"]
+n_runs = 6
+n_episodes = 400
+chosen_at = 200
+
+[features]
+name = "nystroem"
+gamma = 10.0
+
+[algorithm]
+svr_max_samples = 200
+svr_iters = 20
+
+[grid]
+update_every = [200]
+epsilon = [1.0]
+"""
+
+
+def test_catapult_sweep_draws_fig3(tmp_path):
+    path = tmp_path / "catapult.toml"
+    path.write_text(CATAPULT)
+    sweep.run_experiment(config.load(path), tmp_path / "res" / "catapult", progress=False)
+    made = {p.name for p in figures.draw_all(tmp_path / "res", tmp_path / "figs")}
+    assert {
+        "fig3a_catapult_terrain.png",
+        "fig3b_catapult_wilcoxon.png",
+        "fig3b_catapult_wilcoxon.csv",
+        "fig3c_catapult_learning_curves.png",
+    } <= made
+    rows = results.load_npz(tmp_path / "res" / "catapult" / "acreps__ue200.npz")
+    assert np.all(np.isfinite(rows["test_error"]))

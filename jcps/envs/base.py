@@ -28,6 +28,9 @@ class Env:
         test_optimum: V(s) = max_a r(a, s) at the test contexts [T].
         reward_fn: pure function (s_raw [M], a [N]) -> r [], jit- and vmap-able.
         params: the benchmark's parameters (for plots and references).
+        figure_data: optional () -> {file stem: {name: array}}: what the benchmark's
+            own figures need (a landscape, a terrain), written by the sweep into the
+            results folder, so that figures never compute.
     """
 
     name: str
@@ -40,6 +43,7 @@ class Env:
     test_optimum: np.ndarray
     reward_fn: Callable[..., Any]
     params: Any = field(default=None)
+    figure_data: Callable[[], dict[str, dict[str, np.ndarray]]] | None = field(default=None)
 
     @property
     def n_context_dims(self) -> int:

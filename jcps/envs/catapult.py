@@ -128,8 +128,9 @@ def best_rewards(n_test: int = 51) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     th = np.linspace(*THETA_RANGE, 1441)
     vv = np.linspace(*V_RANGE, 401)
     grid = jnp.asarray(np.stack(np.meshgrid(th, vv, indexing="ij"), -1).reshape(-1, 2))
-    on_grid = jax.jit(jax.vmap(lambda c: jax.lax.top_k(jax.vmap(reward, (None, 0))(c, grid), 16)))
-    r_top, i_top = on_grid(jnp.asarray(s[:, None]))
+    # The grid is an argument, not a closure constant: XLA would constant-fold it.
+    top = jax.vmap(lambda c, g: jax.lax.top_k(jax.vmap(reward, (None, 0))(c, g), 16), (0, None))
+    r_top, i_top = jax.jit(top)(jnp.asarray(s[:, None]), grid)
     cand = np.asarray(grid)[np.asarray(i_top)]  # [T, 16, 2]
     value = np.asarray(r_top)
     cell = np.array([th[1] - th[0], vv[1] - vv[0]])
@@ -151,6 +152,27 @@ def best_rewards(n_test: int = 51) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return s, value[np.arange(n_test), k], cand[np.arange(n_test), k]
 
 
+def figure_data() -> dict[str, dict[str, np.ndarray]]:
+    """Terrain and the best shots at a few targets, for Fig. 3(a)."""
+    s, _, best = best_rewards(51)
+    pick = np.searchsorted(s, [3.0, 4.5, 6.0, 8.0, 10.0])
+    x = np.linspace(0, 12, 600)
+    shots = np.asarray(
+        jax.vmap(lambda a: trajectory_height(a, jnp.asarray(x)))(jnp.asarray(best[pick]))
+    )
+    hits = np.asarray(jax.vmap(hit_point)(jnp.asarray(best[pick])))
+    return {
+        "terrain": {
+            "terrain": TERRAIN,
+            "x": x,
+            "targets": s[pick],
+            "actions": best[pick],
+            "shots": shots,
+            "hits": hits,
+        }
+    }
+
+
 def make(n_test: int = 51) -> Env:
     """The catapult as an ``Env`` (51 evenly spaced test contexts)."""
     s, value, _ = best_rewards(n_test)
@@ -165,4 +187,5 @@ def make(n_test: int = 51) -> Env:
         test_optimum=value,
         reward_fn=reward,
         params=None,
+        figure_data=figure_data,
     )

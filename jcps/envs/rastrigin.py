@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -129,4 +130,17 @@ def make(
         test_optimum=test_optimum,
         reward_fn=reward_fn,
         params=params,
+        figure_data=(lambda: {"landscape": landscape(reward_fn)})
+        if M == 1 == n_action_dims
+        else None,
     )
+
+
+def landscape(reward_fn) -> dict[str, np.ndarray]:
+    """Reward over (s, a) and the best action per context, for M = N = 1 (Fig. 2(a))."""
+    s = np.linspace(-CONTEXT_LIMIT, CONTEXT_LIMIT, 201)
+    a = np.linspace(-ACTION_LIMIT, ACTION_LIMIT, 801)
+    S, A = np.meshgrid(s, a, indexing="ij")
+    r = jax.vmap(reward_fn)(jnp.asarray(S.reshape(-1, 1)), jnp.asarray(A.reshape(-1, 1)))
+    r = np.asarray(r).reshape(S.shape)
+    return dict(s=s, a=a, reward=r, a_best=a[np.argmax(r, axis=1)])
