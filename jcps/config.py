@@ -247,10 +247,6 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         _check_type("grid", "update_every", ue, int)
         if ue < 1:
             raise ConfigError(f"[grid] update_every must be >= 1, got {ue}")
-        if chosen_at % ue != 0:
-            raise ConfigError(
-                f"[experiment] chosen_at={chosen_at} is not a multiple of update_every={ue}"
-            )
     # Traced values: validate every grid point now (runner.check_hyper names the key).
     for point in [{}] + [
         dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())

@@ -103,7 +103,8 @@ def summarise(manifest: dict, runs: dict) -> list[dict]:
     rows = []
     for (method, ue), arr in runs.items():
         ep = arr["episodes"]
-        i_chosen = int(np.searchsorted(ep, cfg["chosen_at"]))
+        # The last evaluation at or before chosen_at (7,500 is no multiple of 200).
+        i_chosen = int(np.searchsorted(ep, cfg["chosen_at"], side="right")) - 1
         for g in range(arr["test_error"].shape[0]):
             err = arr["test_error"][g]
             final = err[:, -1]

@@ -325,7 +325,7 @@ def make_run(static: Static, env: Env):
                 jnp.where(changed, 0.0, models.svr_beta),
                 svr_landmarks,
             )
-            hist_ok = (jnp.arange(cap) < h.n) & jnp.isfinite(h.r)
+            hist_ok = (jnp.arange(cap, dtype=jnp.int32) < h.n) & jnp.isfinite(h.r)
             r_hist = jnp.where(hist_ok, h.r, 0.0)
             # r̃ over the whole history in blocks: a [cap, S] kernel would not fit.
             block = min(cap, 1024)

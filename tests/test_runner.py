@@ -12,10 +12,12 @@ from jcps.features import FeatureSpec
 
 ENV = envs.make("rastrigin")
 SMALL = runner.Static(FeatureSpec("quadratic", 1), n_updates=4, update_every=50)
+SMALL_ACREPS = dataclasses.replace(SMALL, method="acreps", svr_max_samples=100, svr_iters=30)
 
 
-def test_vmap_equals_loop():
-    run = runner.make_run(SMALL, ENV)
+@pytest.mark.parametrize("static", [SMALL, SMALL_ACREPS], ids=["creps", "acreps"])
+def test_vmap_equals_loop(static):
+    run = runner.make_run(static, ENV)
     keys = jax.random.split(jax.random.key(1), 3)
     eps = jnp.array([0.5, 1.0, 2.0])
     axes = runner.Hyper(*([None] * len(runner.Hyper._fields)))._replace(epsilon=0)
@@ -52,6 +54,25 @@ def test_learns_on_rastrigin():
     assert np.median(err[:, -1]) < 0.1
     assert np.all(err[:, -1] < 1.0)
     assert np.all(np.abs(np.asarray(m.kl) - 1.0) < 1e-6)
+
+
+def test_acreps_learns_and_reports_its_models():
+    static = runner.Static(
+        FeatureSpec("quadratic", 1),
+        n_updates=10,
+        update_every=200,
+        method="acreps",
+        svr_max_samples=500,
+        svr_iters=100,
+    )
+    run = jax.jit(jax.vmap(runner.make_run(static, ENV), in_axes=(None, 0)))
+    _, m = run(runner.Hyper(epsilon=2.0, ridge=1e-10), jax.random.split(jax.random.key(0), 6))
+    err = np.asarray(m.test_error)
+    assert np.all(err[:, 0] > 20)
+    assert np.median(err[:, -1]) < 0.1
+    assert np.all(np.asarray(m.pubsve_n_sv) >= 1)
+    assert np.all(np.asarray(m.pubsve_overflow) == 0)
+    assert not np.any(np.asarray(m.update_failed))
 
 
 def test_common_random_numbers_across_hyperparameters():

@@ -78,7 +78,7 @@ def test_profile_and_overrides(tiny):
         (lambda t: t.replace("[grid]", "[gird]"), r"unknown section \[gird\]"),
         (lambda t: t.replace('env = "rastrigin"', 'env = "pendulum"'), "unknown environment"),
         (lambda t: t + "\n[broken", "not valid TOML"),
-        (lambda t: t.replace("chosen_at = 100", "chosen_at = 75"), "not a multiple"),
+        (lambda t: t.replace("chosen_at = 100", "chosen_at = 300"), "chosen_at must lie in"),
     ],
 )
 def test_bad_experiment_files(tiny, edit, match):
