@@ -54,6 +54,7 @@ _ALGORITHM_KEYS = {
     "svr_max_samples": int,
     "svr_iters": int,
     "svr_landmarks": int,
+    "n_training_contexts": int,
 }
 _HYPER_KEYS = {name: float for name in runner.Hyper._fields}
 _SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")
@@ -90,11 +91,15 @@ class Experiment:
         ]
 
     def static(self, method: str, update_every: int) -> runner.Static:
+        """The runner's static configuration; ``method`` may be ``<method>+<selection>``
+        (e.g. ``creps+active``) to choose the training contexts with a bandit."""
+        name, _, selection = method.partition("+")
         return runner.Static(
             features=self.features,
             n_updates=runner.n_updates_for(self.n_episodes, update_every),
             update_every=update_every,
-            method=method,
+            method=name,
+            context_selection=selection or "uniform",
             **self.algorithm,
         )
 
@@ -196,8 +201,14 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         raise ConfigError(f"[experiment] env: unknown environment {exp['env']!r}; {ENV_NAMES}")
     methods = tuple(exp.get("methods", ["creps"]))
     for m in methods:
-        if m not in runner.METHODS:
+        method, _, selection = m.partition("+")
+        if method not in runner.METHODS:
             raise ConfigError(f"[experiment] methods: unknown method {m!r}; {runner.METHODS}")
+        if selection and selection not in runner.CONTEXT_SELECTIONS:
+            raise ConfigError(
+                f"[experiment] methods: unknown context selection in {m!r}; "
+                f"write <method>+<selection> with a selection of {runner.CONTEXT_SELECTIONS}"
+            )
     if not methods:
         raise ConfigError("[experiment] methods is empty")
     for key in ("n_runs", "n_episodes"):

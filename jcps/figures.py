@@ -20,8 +20,18 @@ from scipy import stats
 
 from jcps import results
 
-LABELS = {"creps": "C-REPS", "acreps": "aC-REPS"}
-COLORS = {"creps": "tab:blue", "acreps": "tab:orange"}
+LABELS = {
+    "creps": "C-REPS",
+    "acreps": "aC-REPS",
+    "creps+active": "active context selection",
+    "creps+round_robin": "round robin",
+}
+COLORS = {
+    "creps": "tab:blue",
+    "acreps": "tab:orange",
+    "creps+active": "tab:green",
+    "creps+round_robin": "tab:purple",
+}
 
 plt.rcParams.update({"figure.dpi": 120, "savefig.bbox": "tight", "font.size": 9})
 
@@ -204,6 +214,46 @@ def wilcoxon_table(folder: Path, out: Path, stem: str) -> list[Path]:
     return [*_save(fig, out, stem), Path(out) / f"{stem}.csv"]
 
 
+def active_selection(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 5: (a) mean ± standard error of the test error over runs, (b) the final
+    error per test context, for every context-selection strategy."""
+    manifest, runs = results.load_runs(folder)
+    ctx = results.load_npz(Path(folder) / "test_contexts.npz")["s"][:, 0]
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(8.2, 3.0))
+    finals = {}
+    for (method, _ue), arr in runs.items():
+        err, ep = arr["test_error"][0], arr["episodes"]
+        n = err.shape[0]
+        m, se = err.mean(0), err.std(0, ddof=1) / np.sqrt(n)
+        c, label = COLORS.get(method), LABELS.get(method, method)
+        ax_a.plot(ep, m, color=c, label=label)
+        ax_a.fill_between(ep, m - se, m + se, color=c, alpha=0.25, lw=0)
+        fe = arr["final_context_errors"][0]
+        fm, fse = fe.mean(0), fe.std(0, ddof=1) / np.sqrt(n)
+        ax_b.plot(ctx, fm, color=c, label=label)
+        ax_b.fill_between(ctx, fm - fse, fm + fse, color=c, alpha=0.25, lw=0)
+        finals[method] = err[:, -1]
+    note = ""
+    if {"creps+active", "creps+round_robin"} <= set(finals):
+        a, b = finals["creps+active"], finals["creps+round_robin"]
+        p = stats.wilcoxon(a, b).pvalue
+        note = f"; final: active {a.mean():.3f} vs round robin {b.mean():.3f}, Wilcoxon p = {p:.2g}"
+    ax_a.set_xlabel("episodes")
+    ax_a.set_ylabel("test error (mean ± s.e.)")
+    ax_a.legend(fontsize=7)
+    ax_a.grid(alpha=0.3, lw=0.4)
+    ax_b.set_xlabel("test context s")
+    ax_b.set_ylabel("final test error (mean ± s.e.)")
+    ax_b.axvspan(5, 7, color="0.9", lw=0, label="behind the hill")
+    ax_b.legend(fontsize=7)
+    ax_b.grid(alpha=0.3, lw=0.4)
+    fig.suptitle(
+        f"Catapult: active context selection vs round robin\n{_scale_note(manifest)}{note}",
+        fontsize=8,
+    )
+    return _save(fig, out, stem)
+
+
 def draw_all(results_root: Path, out: Path) -> list[Path]:
     """Every figure whose results exist under ``results_root``."""
     results_root = Path(results_root)
@@ -223,6 +273,9 @@ def draw_all(results_root: Path, out: Path) -> list[Path]:
     if (catapult / "manifest.json").exists():
         made += wilcoxon_table(catapult, out, "fig3b_catapult_wilcoxon")
         made += learning_curves(catapult, out, "fig3c_catapult_learning_curves", "Catapult")
+    active = results_root / "catapult_active"
+    if (active / "manifest.json").exists():
+        made += active_selection(active, out, "fig5_catapult_active_selection")
     return made
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from jcps import config, figures, illustrations, sweep
 
-EXPERIMENTS = ("rastrigin", "catapult")
+EXPERIMENTS = ("rastrigin", "catapult", "catapult_active")
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -29,11 +29,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps import acreps, creps, features, policy, pubsve, svr
+from jcps import acreps, bandit, creps, features, policy, pubsve, svr
 from jcps.envs.base import Env
 from jcps.features import FeatureSpec
 
 METHODS = ("creps", "acreps")
+CONTEXT_SELECTIONS = ("uniform", "active", "round_robin")
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,10 @@ class Static:
         svr_iters: proximal-gradient iterations per SVR fit (warm-started).
         svr_landmarks: Nyström landmarks of the SVR's kernel (a grid over the
             normalised context box); 0 uses the exact kernel.
+        context_selection: ``uniform`` (contexts drawn from the box, a batch per
+            update), or the training contexts chosen episode by episode by the
+            discounted-UCB bandit (``active``, paper §5) or in turn (``round_robin``).
+        n_training_contexts: K, evenly spaced over the normalised box (a grid for M > 1).
     """
 
     features: FeatureSpec
@@ -71,6 +76,8 @@ class Static:
     svr_max_samples: int = 5000
     svr_iters: int = 300
     svr_landmarks: int = 64
+    context_selection: str = "uniform"
+    n_training_contexts: int = 17
 
     def __post_init__(self):
         ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
@@ -81,6 +88,11 @@ class Static:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.context_selection not in CONTEXT_SELECTIONS:
+            raise ValueError(
+                f"unknown context_selection {self.context_selection!r}; "
+                f"choose one of {CONTEXT_SELECTIONS}"
+            )
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; choose one of {METHODS}")
         if self.covariance_mean not in ("old", "new"):
@@ -110,6 +122,9 @@ class Hyper(NamedTuple):
     omega: Float[Array, ""] | float = 1.0  # SOR relaxation
     svr_C: Float[Array, ""] | float = 1.0
     svr_epsilon: Float[Array, ""] | float = 0.1
+    ducb_gamma: Float[Array, ""] | float = 0.99  # bandit discount γ
+    ducb_B: Float[Array, ""] | float = 10.0  # bandit reward bound B
+    ducb_xi: Float[Array, ""] | float = 1e-4  # bandit exploration ξ
 
 
 _HYPER_RULES = {
@@ -123,6 +138,9 @@ _HYPER_RULES = {
     "omega": (lambda v: (v > 0) & (v < 2), "in (0, 2)"),
     "svr_C": (lambda v: v > 0, "> 0"),
     "svr_epsilon": (lambda v: v >= 0, ">= 0"),
+    "ducb_gamma": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
+    "ducb_B": (lambda v: v >= 0, ">= 0"),
+    "ducb_xi": (lambda v: v >= 0, ">= 0"),
 }
 
 
@@ -155,7 +173,8 @@ class RunState(NamedTuple):
     policy: policy.PolicyState
     history: History
     feature_params: features.NystroemParams | None
-    models: RewardModels | None  # None for C-REPS
+    models: RewardModels | None  # None for C-REPS with uniform contexts
+    bandit: bandit.BanditState | None  # None for uniform contexts
 
 
 class Metrics(NamedTuple):
@@ -173,6 +192,7 @@ class Metrics(NamedTuple):
     pubsve_n_sv: Int[Array, " U"]
     pubsve_overflow: Int[Array, " U"]
     svr_kkt: Float[Array, " U"]
+    final_context_errors: Float[Array, " T"]  # the final policy's error per test context
 
 
 def make_run(static: Static, env: Env):
@@ -199,12 +219,15 @@ def make_run(static: Static, env: Env):
             mean0=c(env.initial_mean),
         )
 
-    def test_error(pol, fparams, k):
+    def context_errors(pol, fparams, k):
         s_norm = (k["test_s"] - k["c_lo"]) / (k["c_hi"] - k["c_lo"])
         phi = jax.vmap(lambda s: features.apply(spec, fparams, s))(s_norm)
         a = jax.vmap(lambda p: policy.mean(pol, p, k["a_lo"], k["a_hi"]))(phi)
         r = jax.vmap(env.reward_fn)(k["test_s"], a)
-        return jnp.mean(k["test_v"] - r)
+        return k["test_v"] - r
+
+    def test_error(pol, fparams, k):
+        return jnp.mean(context_errors(pol, fparams, k))
 
     def run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
         # GPUs default to TF32 (10-bit mantissa) for float32 products, which breaks the
@@ -228,16 +251,45 @@ def make_run(static: Static, env: Env):
         )
         phi_of = jax.vmap(lambda s: features.apply(spec, fparams, s))
 
-        def update(state: RunState, key_update):
-            key_contexts, key_theta, key_select = jax.random.split(key_update, 3)
-            # The batch of episodes under the fixed policy.
+        selection = static.context_selection
+        needs_upper = static.method == "acreps" or selection != "uniform"
+        ducb = bandit.DUCB(hyper.ducb_gamma, hyper.ducb_B, hyper.ducb_xi)
+        train_contexts = svr.grid_landmarks(static.n_training_contexts, M, dtype)
+        phi_one = lambda s: features.apply(spec, fparams, s)  # noqa: E731
+
+        def batch_episodes(state: RunState, key):
+            """``update_every`` episodes at once, contexts uniform over the box."""
+            key_contexts, key_theta = jax.random.split(key)
             u = jax.random.uniform(key_contexts, (ue, M), dtype)
             s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
-            phi = phi_of(u)
             theta = jax.vmap(
                 lambda kk, p: policy.sample(kk, state.policy, p, k["a_lo"], k["a_hi"])
-            )(jax.random.split(key_theta, ue), phi)
-            r = jax.vmap(env.reward_fn)(s_raw, theta)
+            )(jax.random.split(key_theta, ue), phi_of(u))
+            return u, theta, jax.vmap(env.reward_fn)(s_raw, theta), state.bandit
+
+        def sequential_episodes(state: RunState, key):
+            """Episode by episode: the bandit picks each context (SPEC §6)."""
+            upper = state.models.upper
+            fitted = jnp.any(upper.mask)  # ρ = 0 until the first PUBSVE fit
+
+            def episode(b, key_episode):
+                arm = bandit.select(b, ducb, selection)
+                u = train_contexts[arm]
+                s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
+                theta = policy.sample(key_episode, state.policy, phi_one(u), k["a_lo"], k["a_hi"])
+                r = env.reward_fn(s_raw, theta)
+                rho = bandit.monotonic_progress(r, pubsve.predict(upper, u[None])[0])
+                rho = jnp.where(fitted & jnp.isfinite(r), rho, 0.0)
+                return bandit.update(b, arm, rho, ducb), (u, theta, r)
+
+            b, (u, theta, r) = jax.lax.scan(episode, state.bandit, jax.random.split(key, ue))
+            return u, theta, r, b
+
+        def update(state: RunState, key_update):
+            key_episodes, key_select = jax.random.split(key_update)
+            # The episodes under the fixed policy.
+            run_episodes = batch_episodes if selection == "uniform" else sequential_episodes
+            u, theta, r, bandit_state = run_episodes(state, key_episodes)
             h = state.history
             h = History(
                 jax.lax.dynamic_update_slice(h.s, u, (h.n, jnp.int32(0))),
@@ -245,14 +297,17 @@ def make_run(static: Static, env: Env):
                 jax.lax.dynamic_update_slice(h.r, r, (h.n,)),
                 h.n + ue,
             )
+            models, extra = state.models, no_models
+            if needs_upper:
+                upper, gamma, extra = fit_upper(state.models.upper, h, hyper)
+                models = models._replace(upper=upper)
             if static.method == "acreps":
-                models, idx, mask, extra = reward_models(state.models, h, hyper, key_select)
+                models, idx, mask, extra = training_set(models, h, hyper, gamma, key_select, extra)
             else:
                 # C-REPS training set: the last N_upd samples (a sliding window).
                 start = jnp.maximum(h.n - n_upd, 0)
                 idx = start + jnp.arange(n_upd, dtype=jnp.int32)
                 mask = idx < h.n
-                models, extra = None, no_models
             s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
             mask = mask & jnp.isfinite(r_t)
             r_t = jnp.where(mask, r_t, 0.0)
@@ -278,7 +333,7 @@ def make_run(static: Static, env: Env):
                 update_failed=~ok,
                 **extra,
             )
-            return RunState(new_policy, h, state.feature_params, models), metrics
+            return RunState(new_policy, h, state.feature_params, models, bandit_state), metrics
 
         no_models = dict(
             pubsve_sweeps=jnp.zeros((), jnp.int32),
@@ -287,14 +342,12 @@ def make_run(static: Static, env: Env):
             svr_kkt=jnp.zeros((), dtype),
         )
 
-        def reward_models(models: RewardModels, h: History, hyper: Hyper, key):
-            """Refit PUBSVE (new samples + support vectors) and the SVR; draw the set."""
-            key_reservoir, key_draw = jax.random.split(key)
+        def fit_upper(up: pubsve.PubsveModel, h: History, hyper: Hyper):
+            """Refit PUBSVE on the new samples plus the carried support vectors."""
             new = h.n - ue + jnp.arange(ue, dtype=jnp.int32)
             s_new, r_new = h.s[new], h.r[new]
             ok_new = jnp.isfinite(r_new)
             r_new = jnp.where(ok_new, r_new, 0.0)
-            up = models.upper
             rule = pubsve.kernel_width(
                 jnp.concatenate([up.s, s_new]), jnp.concatenate([up.mask & (up.lam > 0), ok_new])
             )
@@ -310,6 +363,17 @@ def make_run(static: Static, env: Env):
                 static.pubsve_tol,
                 static.pubsve_max_sweeps,
             )
+            extra = no_models | dict(
+                pubsve_sweeps=p_info.sweeps,
+                pubsve_n_sv=p_info.n_sv,
+                pubsve_overflow=p_info.overflow,
+            )
+            return upper, gamma, extra
+
+        def training_set(models: RewardModels, h: History, hyper: Hyper, gamma, key, extra):
+            """Refit the SVR, normalise every reward, draw the aC-REPS training set."""
+            key_reservoir, key_draw = jax.random.split(key)
+            upper = models.upper
             index, changed = acreps.reservoir(key_reservoir, models.svr_index, h.n - ue, ue)
             valid = (index >= 0) & jnp.isfinite(h.r[jnp.maximum(index, 0)])
             rows = jnp.maximum(index, 0)
@@ -338,27 +402,24 @@ def make_run(static: Static, env: Env):
                 r_hist, pubsve.predict(upper, h.s), level_hist, hist_ok
             )
             idx, mask = acreps.select(key_draw, r_bar, hist_ok, hyper.tau, n_upd)
-            extra = dict(
-                pubsve_sweeps=p_info.sweeps,
-                pubsve_n_sv=p_info.n_sv,
-                pubsve_overflow=p_info.overflow,
-                svr_kkt=s_info.kkt_violation,
-            )
+            extra = extra | dict(svr_kkt=s_info.kkt_violation)
             return RewardModels(upper, index, level.beta), idx, mask, extra
 
         models0 = svr_landmarks = None
         if static.svr_landmarks > 0:
             svr_landmarks = svr.grid_landmarks(static.svr_landmarks, M, dtype)
-        if static.method == "acreps":
+        if needs_upper:
             models0 = RewardModels(
                 pubsve.empty(static.pubsve_capacity, M, dtype=dtype),
                 jnp.full(n_svr, -1, jnp.int32),
                 jnp.zeros(n_svr, dtype),
             )
-        state0 = RunState(pol, history, fparams, models0)
+        bandit0 = None if selection == "uniform" else bandit.init(train_contexts.shape[0], dtype)
+        state0 = RunState(pol, history, fparams, models0, bandit0)
         err0 = test_error(pol, fparams, k)
         state, m = jax.lax.scan(update, state0, jax.random.split(key_updates, static.n_updates))
         m["test_error"] = jnp.concatenate([err0[None], m["test_error"]])
+        m["final_context_errors"] = context_errors(state.policy, fparams, k)
         return state, Metrics(**m)
 
     return run

@@ -200,6 +200,7 @@ def run_experiment(
         bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
         results.save_json(manifest_path, manifest)
 
+    results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
     if env.figure_data is not None:
         for stem, arrays in env.figure_data().items():
             results.save_npz(out / f"{stem}.npz", **arrays)

@@ -138,3 +138,37 @@ def test_float32_run_is_finite():
         assert m.test_error.dtype == jnp.float32
         assert np.all(np.isfinite(np.asarray(m.test_error)))
         assert float(m.test_error[-1]) < float(m.test_error[0])
+
+
+@pytest.mark.parametrize("selection", ["round_robin", "active"])
+def test_context_selection_runs_episode_by_episode(selection):
+    env = envs.make("catapult", n_test=11)
+    static = runner.Static(
+        FeatureSpec("nystroem", 1, gamma=10.0),
+        n_updates=3,
+        update_every=34,
+        context_selection=selection,
+        n_training_contexts=17,
+    )
+    run = runner.make_run(static, env)
+    state, m = jax.jit(run)(runner.Hyper(epsilon=1.0), jax.random.key(0))
+    u = np.asarray(state.history.s[:102, 0])
+    grid = np.linspace(0, 1, 17)
+    # Every episode's context is one of the K training contexts, each played once first.
+    np.testing.assert_allclose(u[:17], grid, atol=1e-12)
+    assert np.all(np.min(np.abs(u[:, None] - grid[None]), axis=1) < 1e-12)
+    if selection == "round_robin":
+        np.testing.assert_allclose(u, np.tile(grid, 6), atol=1e-12)
+    assert float(np.sum(np.asarray(state.bandit.N))) == pytest.approx(
+        (1 - 0.99**102) / (1 - 0.99), rel=1e-9
+    )
+    assert m.final_context_errors.shape == (11,)
+    assert np.all(np.isfinite(np.asarray(m.test_error)))
+    # The batch of runs equals the loop also with the sequential scan inside.
+    keys = jax.random.split(jax.random.key(1), 2)
+    _, batched = jax.jit(jax.vmap(run, in_axes=(None, 0)))(runner.Hyper(epsilon=1.0), keys)
+    for i in range(2):
+        _, single = jax.jit(run)(runner.Hyper(epsilon=1.0), keys[i])
+        np.testing.assert_allclose(
+            np.asarray(batched.test_error[i]), np.asarray(single.test_error), rtol=1e-7, atol=1e-9
+        )

@@ -1,0 +1,103 @@
+"""Context selection as a non-stationary bandit (paper §5; SPEC §6).
+
+Discounted UCB (Garivier & Moulines 2008), one arm per training context:
+
+    N_i = Σ_{u<t} γ^{t−1−u} 1[I_u = i],   n = Σ_i N_i,
+    X_i = Σ_{u<t} γ^{t−1−u} ρ_u 1[I_u = i] / N_i,
+    I_t = argmax_i  X_i + 2B sqrt(ξ log n / N_i),
+
+every arm played once first (in order). Round robin, the baseline, sits behind the
+same ``init / select / update`` interface. Pure functions over a NamedTuple state;
+γ, B, ξ are traced (vmappable) hyperparameters.
+
+Intrinsic rewards (Fabisch & Metzen 2014) that cost little:
+``monotonic_progress`` (max(0, r − baseline), the paper's choice with the PUBSVE
+V̂ as baseline), ``one_step_progress`` (r − previous reward in this context) and
+``best_reward`` (max(0, r − best reward so far in this context)).
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> state = init(3)
+    >>> arms = []
+    >>> for rho in [0.0, 1.0, 0.0, 1.0]:
+    ...     arm = select(state, DUCB())
+    ...     arms.append(int(arm))
+    ...     state = update(state, arm, rho, DUCB())
+    >>> arms
+    [0, 1, 2, 1]
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+STRATEGIES = ("active", "round_robin")
+
+
+class BanditState(NamedTuple):
+    N: Float[Array, " K"]  # discounted play counts
+    S: Float[Array, " K"]  # discounted sums of intrinsic rewards
+    t: Int[Array, ""]  # rounds played
+
+
+class DUCB(NamedTuple):
+    """Traced hyperparameters of discounted UCB (the paper's values as defaults)."""
+
+    gamma: Float[Array, ""] | float = 0.99
+    B: Float[Array, ""] | float = 10.0
+    xi: Float[Array, ""] | float = 1e-4
+
+
+def init(n_arms: int, dtype=None) -> BanditState:
+    """No arm played yet."""
+    dtype = dtype or jnp.result_type(float)
+    return BanditState(jnp.zeros(n_arms, dtype), jnp.zeros(n_arms, dtype), jnp.zeros((), jnp.int32))
+
+
+def ucb(state: BanditState, hyper: DUCB) -> Float[Array, " K"]:
+    """X_i + 2B sqrt(ξ log n / N_i) (SPEC §6); +inf for arms never played."""
+    n = jnp.sum(state.N)
+    played = state.N > 0
+    N = jnp.where(played, state.N, 1.0)
+    bonus = 2 * hyper.B * jnp.sqrt(hyper.xi * jnp.log(jnp.maximum(n, 1.0)) / N)
+    return jnp.where(played, state.S / N + bonus, jnp.inf)
+
+
+def select(state: BanditState, hyper: DUCB, strategy: str = "active") -> Int[Array, ""]:
+    """The arm of the next round: D-UCB (``active``) or ``round_robin``."""
+    n_arms = state.N.shape[0]
+    in_order = (state.t % n_arms).astype(jnp.int32)
+    if strategy == "round_robin":
+        return in_order
+    if strategy != "active":
+        raise ValueError(f"unknown context selection {strategy!r}; choose one of {STRATEGIES}")
+    # Every arm once first, in order; then the largest upper confidence bound.
+    return jnp.where(state.t < n_arms, in_order, jnp.argmax(ucb(state, hyper)).astype(jnp.int32))
+
+
+def update(state: BanditState, arm, reward, hyper: DUCB) -> BanditState:
+    """Discount every arm by γ, then credit ``reward`` to ``arm``."""
+    hit = jnp.arange(state.N.shape[0], dtype=jnp.int32) == jnp.asarray(arm, jnp.int32)
+    return BanditState(
+        hyper.gamma * state.N + hit.astype(state.N.dtype),
+        hyper.gamma * state.S + jnp.where(hit, reward, 0.0),
+        state.t + 1,
+    )
+
+
+def monotonic_progress(r, baseline):
+    """ρ = max(0, r − baseline): progress beyond the baseline (V̂(s) in the paper)."""
+    return jnp.maximum(0.0, r - baseline)
+
+
+def one_step_progress(r, previous):
+    """ρ = r − the previous reward in the same context."""
+    return r - previous
+
+
+def best_reward(r, best_so_far):
+    """ρ = max(0, r − the best reward so far in the same context)."""
+    return jnp.maximum(0.0, r - best_so_far)
