@@ -38,14 +38,27 @@ def bench_reference(n_episodes: int, update_every: int, method: str = "creps") -
     return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
 
 
-def bench_jcps(n_runs: int, n_episodes: int, update_every: int, method: str = "creps") -> dict:
+def bench_jcps(
+    n_runs: int,
+    n_episodes: int,
+    update_every: int,
+    method: str = "creps",
+    env_name: str = "rastrigin",
+    context_selection: str = "uniform",
+) -> dict:
     """(b) jcps: n_runs seeds vmapped in one jitted run."""
-    env = envs.make("rastrigin")
+    env = envs.make(env_name)
+    spec = (
+        FeatureSpec("quadratic", 1)
+        if env_name == "rastrigin"
+        else FeatureSpec("nystroem", 1, n_components=10, gamma=10.0)
+    )
     static = runner.Static(
-        FeatureSpec("quadratic", 1),
+        spec,
         n_updates=runner.n_updates_for(n_episodes, update_every),
         update_every=update_every,
         method=method,
+        context_selection=context_selection,
     )
     run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
     keys = jax.random.split(jax.random.key(0), n_runs)
@@ -112,6 +125,19 @@ def main(argv: list[str] | None = None) -> int:
             f"{ours['compile_s']:>10.1f}"
         )
         print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x")
+    # Active context selection steps the episodes one by one (a lax.scan inside each
+    # update); the batched runner evaluates them at once. Same work, same machine.
+    selection = {
+        name: bench_jcps(args.runs, 4000, args.update_every, "creps", "catapult", name)
+        for name in ("uniform", "round_robin", "active")
+    }
+    print(f"\ncatapult, C-REPS, {args.runs} runs x 4000 episodes: context selection")
+    for name, row in selection.items():
+        slow = selection["uniform"]["episodes_per_s"] / row["episodes_per_s"]
+        print(
+            f"{name:12} {row['episodes_per_s']:>12,.0f} episodes/s   {slow:5.2f}x the batched time"
+        )
+    rows["context_selection"] = selection
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps({"device": str(device), **rows}, indent=2))
