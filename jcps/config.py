@@ -125,7 +125,15 @@ class Experiment:
             "grid": {"update_every": list(self.update_every)}
             | {k: list(v) for k, v in self.grid.items()},
             "profile": self.profile,
+            "paper_scale": self.paper_scale,
         }
+
+    @property
+    def paper_scale(self) -> bool:
+        """Whether runs and episodes match the file's [profile.paper] (or, without one, the
+        [experiment] table itself)."""
+        paper = self.raw.get("profile", {}).get("paper", self.raw.get("experiment", {}))
+        return paper.get("n_runs") == self.n_runs and paper.get("n_episodes") == self.n_episodes
 
 
 def _check_type(where: str, key: str, value: Any, kind: type) -> Any:

@@ -50,8 +50,10 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
 def _scale_note(manifest: dict) -> str:
     cfg = manifest["config"]
     note = f"{cfg['n_runs']} runs × {cfg['n_episodes']:,} episodes"
-    if cfg.get("profile") not in ("paper", "default"):
+    if not cfg.get("paper_scale", cfg.get("profile") == "paper"):
         note += f" — reduced '{cfg['profile']}' profile, not the paper's scale"
+    elif manifest.get("device", {}).get("platform") == "cpu":
+        note += " — the paper's scale, run on the CPU"
     return note
 
 

@@ -60,6 +60,7 @@ def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
     """What determines one configuration's arrays (not the profile's name)."""
     payload = exp.resolved() | {"method": method, "update_every": update_every}
     payload.pop("profile")
+    payload.pop("paper_scale")
     payload.pop("chosen_at")
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
