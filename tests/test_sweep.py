@@ -175,3 +175,28 @@ def test_catapult_sweep_draws_fig3(tmp_path):
     } <= made
     rows = results.load_npz(tmp_path / "res" / "catapult" / "acreps__ue200.npz")
     assert np.all(np.isfinite(rows["test_error"]))
+
+
+def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
+    """The batch of runs sharded over 4 forced CPU devices gives the same arrays."""
+    import os
+    import subprocess
+
+    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    env = os.environ | {
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
+        "JAX_PLATFORMS": "cpu",
+    }
+    code = (
+        "import jax, sys; assert len(jax.devices()) == 4, jax.devices();"
+        "from jcps import config, sweep;"
+        f"sweep.run_experiment(config.load({str(tiny)!r}), {str(tmp_path / 'four')!r},"
+        " progress=False)"
+    )
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
+    manifest = results.load_json(tmp_path / "four" / "manifest.json")
+    assert manifest["device"]["count"] == 4
+    for name in ("creps__ue50.npz", "creps__ue100.npz"):
+        a, b = results.load_npz(one / name), results.load_npz(tmp_path / "four" / name)
+        for k in ("test_error", "W", "Sigma", "eta", "kl"):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
