@@ -33,6 +33,8 @@ COLORS = {
     "creps+round_robin": "tab:purple",
 }
 
+FLOOR = 1e-9  # display floor of log-scaled errors (float32 resolution near 0)
+
 plt.rcParams.update({"figure.dpi": 120, "savefig.bbox": "tight", "font.size": 9})
 
 
@@ -92,6 +94,8 @@ def learning_curves(
         err = arr["test_error"][g]
         ep = arr["episodes"]
         q25, q50, q75 = np.percentile(err, [25, 50, 75], axis=0)
+        if logy:  # float32 errors of converged policies are rounding noise around 0
+            q25, q50, q75 = (np.maximum(q, FLOOR) for q in (q25, q50, q75))
         conf = ", ".join(
             [f"update every {best['update_every']}"]
             + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
@@ -103,11 +107,17 @@ def learning_curves(
         ax.fill_between(ep, q25, q75, color=c, alpha=0.15, lw=0)
         if best_run:
             i_best = int(np.argmin(err[:, -1]))
-            ax.plot(ep, err[i_best], color=c, lw=1.0, ls="--")
+            ax.plot(
+                ep,
+                np.maximum(err[i_best], FLOOR) if logy else err[i_best],
+                color=c,
+                lw=1.0,
+                ls="--",
+            )
     if logy:
         ax.set_yscale("log")
     ax.set_xlabel("episodes")
-    ax.set_ylabel("test error  V(s) − r(π(s), s)")
+    ax.set_ylabel("test error  V(s) − r(π(s), s)" + ("  (floored at 1e-9)" if logy else ""))
     ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=8)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both", lw=0.4)
