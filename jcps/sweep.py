@@ -88,6 +88,8 @@ def run_experiment(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
+        stale.unlink()
     env = envs.make(exp.env, **exp.env_kwargs)
     dtype = jnp.dtype(exp.dtype)
     points = exp.grid_points

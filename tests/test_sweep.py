@@ -200,3 +200,31 @@ def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
         a, b = results.load_npz(one / name), results.load_npz(tmp_path / "four" / name)
         for k in ("test_error", "W", "Sigma", "eta", "kl"):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
+
+
+def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
+    """Kill a sweep process (SIGKILL) once its first configuration is written, resume
+    it, and get the same arrays as an uninterrupted sweep; no temporary file is left."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    whole = sweep.run_experiment(config.load(tiny), tmp_path / "whole", progress=False)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "jcps.sweep", str(tiny), "--out", str(out), "--quiet"]
+    env = os.environ | {"JAX_PLATFORMS": "cpu"}
+    proc = subprocess.Popen(cmd, env=env)
+    deadline = time.time() + 300
+    while not (out / "creps__ue50.npz").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (out / "creps__ue50.npz").exists()
+    subprocess.run([*cmd, "--resume"], env=env, check=True, timeout=300)
+    assert not list(out.glob(".*.tmp"))
+    for name in ("creps__ue50.npz", "creps__ue100.npz"):
+        a, b = results.load_npz(whole / name), results.load_npz(out / name)
+        assert set(a) == set(b)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
