@@ -117,17 +117,28 @@ def run_experiment(
             for name, default in runner.Hyper._field_defaults.items()
         }
     )
-    # Common random numbers: the same R seed keys at every grid point.
-    keys = jax.random.split(jax.random.key(exp.seed), R)[seed_of]
+    # Common random numbers: the same R seed keys at every grid point. Keys travel as
+    # raw data so that every process can hand over its own shard (multi-process runs).
+    keys = np.asarray(jax.random.key_data(jax.random.split(jax.random.key(exp.seed), R)))[seed_of]
+
+    def global_array(x):  # each process supplies the shards of its own devices
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
     chunks = [
         (
-            jax.device_put(
-                jax.tree.map(lambda x, i=i: x[i * chunk : (i + 1) * chunk], hyper), sharding
-            ),
-            jax.device_put(keys[i * chunk : (i + 1) * chunk], sharding),
+            jax.tree.map(lambda x, i=i: global_array(x[i * chunk : (i + 1) * chunk]), hyper),
+            global_array(keys[i * chunk : (i + 1) * chunk]),
         )
         for i in range(n_chunks)
     ]
+    writer = jax.process_index() == 0  # one process writes; all compute
+
+    def fetch(tree):
+        if jax.process_count() == 1:
+            return jax.device_get(tree)
+        from jax.experimental import multihost_utils
+
+        return multihost_utils.process_allgather(tree, tiled=True)
 
     manifest_path = out / "manifest.json"
     manifest = {
@@ -138,6 +149,7 @@ def run_experiment(
             "platform": devices[0].platform,
             "kind": devices[0].device_kind,
             "count": n_dev,
+            "processes": jax.process_count(),
             "host": platform.node(),
         },
         "configurations": {},
@@ -146,7 +158,9 @@ def run_experiment(
         manifest["configurations"] = results.load_json(manifest_path).get("configurations", {})
 
     todo = [(m, ue) for m in exp.methods for ue in exp.update_every]
-    bar = tqdm(todo, desc=exp.name, unit="config", disable=not progress, file=sys.stderr)
+    bar = tqdm(
+        todo, desc=exp.name, unit="config", disable=not (progress and writer), file=sys.stderr
+    )
     for method, ue in bar:
         name = results.config_file(method, ue)
         digest = _config_hash(exp, method, ue)
@@ -160,8 +174,8 @@ def run_experiment(
         static = exp.static(method, ue)
         run_one = runner.make_run(static, env)
 
-        def run_kept(hyper, key, run_one=run_one):  # only what is saved leaves the device
-            state, metrics = run_one(hyper, key)
+        def run_kept(hyper, key_data, run_one=run_one):  # only what is saved leaves
+            state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
             return state.policy, metrics
 
         run = jax.jit(jax.vmap(run_kept))
@@ -174,7 +188,7 @@ def run_experiment(
                 f"{name}: runs {i * chunk}-{min((i + 1) * chunk, batch)} of {batch}, "
                 f"{static.n_episodes} episodes each"
             )
-            outs.append(jax.device_get(jax.block_until_ready(compiled(h_chunk, k_chunk))))
+            outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
         final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
         t2 = time.perf_counter()
 
@@ -190,7 +204,8 @@ def run_experiment(
             "config_hash": np.array(digest),
         }
         arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
-        results.save_npz(path, **arrays)
+        if writer:
+            results.save_npz(path, **arrays)
         n_eps = batch * static.n_episodes
         manifest["configurations"][name] = {
             "method": method,
@@ -201,8 +216,11 @@ def run_experiment(
             "n_runs_total": batch,
         }
         bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
-        results.save_json(manifest_path, manifest)
+        if writer:
+            results.save_json(manifest_path, manifest)
 
+    if not writer:
+        return out
     results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
     if env.figure_data is not None:
         for stem, arrays in env.figure_data().items():
@@ -253,6 +271,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", help="results folder (default results/<name>)")
     parser.add_argument("--resume", action="store_true", help="skip finished configurations")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    parser.add_argument(
+        "--distributed",
+        action="store_true",
+        help="initialise jax.distributed: shard the runs over the devices of several "
+        "processes/hosts (under Slurm or Open MPI the arguments below are detected)",
+    )
+    parser.add_argument("--coordinator", help="host:port of process 0 (with --distributed)")
+    parser.add_argument("--num-processes", type=int, help="processes in all (with --distributed)")
+    parser.add_argument("--process-id", type=int, help="this process's index (with --distributed)")
     args = parser.parse_args(argv)
     try:
         exp = config.load(
@@ -266,6 +293,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("results") / exp.name
+    if args.distributed:
+        import jax
+
+        # CPU processes need a collectives backend; GPUs use NCCL regardless.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(
+            coordinator_address=args.coordinator,
+            num_processes=args.num_processes,
+            process_id=args.process_id,
+        )
     run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
     return 0
 

@@ -228,3 +228,47 @@ def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
         assert set(a) == set(b)
         for k in a:
             np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_two_distributed_processes_equal_one_process(tiny, tmp_path):
+    """``--distributed``: two jax.distributed processes on localhost (one CPU device
+    each, gloo collectives) shard the runs between them and write the same arrays."""
+    import os
+    import socket
+    import subprocess
+
+    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        port = sock.getsockname()[1]
+    out = tmp_path / "two"
+    env = os.environ | {"JAX_PLATFORMS": "cpu"}
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jcps.sweep",
+                str(tiny),
+                "--out",
+                str(out),
+                "--quiet",
+                "--distributed",
+                "--coordinator",
+                f"localhost:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            env=env,
+        )
+        for i in range(2)
+    ]
+    assert [p.wait(timeout=300) for p in procs] == [0, 0]
+    manifest = results.load_json(out / "manifest.json")
+    assert manifest["device"]["processes"] == 2 and manifest["device"]["count"] == 2
+    for name in ("creps__ue50.npz", "creps__ue100.npz"):
+        a, b = results.load_npz(one / name), results.load_npz(out / name)
+        for k in ("test_error", "W", "Sigma", "eta", "kl"):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
