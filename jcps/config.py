@@ -161,6 +161,15 @@ def _section(data: dict, where: str, schema: dict[str, type] | None) -> dict:
     return out
 
 
+def _env_parameters(name: str) -> set[str]:
+    """Keyword arguments the benchmark's ``make`` accepts."""
+    import importlib
+    import inspect
+
+    module = importlib.import_module(f"jcps.envs.{name}")
+    return set(inspect.signature(module.make).parameters)
+
+
 def load(path: str | Path, profile: str | None = None, **overrides) -> Experiment:
     """Read, validate and resolve an experiment file.
 
@@ -236,6 +245,12 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
     if "name" not in feats:
         raise ConfigError(f"{source}: [features] name is required; one of {FEATURE_NAMES}")
     env_kwargs = _section(data, "env", None)
+    known_env = _env_parameters(exp["env"])
+    for key in env_kwargs:
+        if key not in known_env:
+            raise ConfigError(
+                f"unknown key [env] {key} for {exp['env']}; known keys: {sorted(known_env)}"
+            )
     n_context_dims = env_kwargs.get("n_context_dims", 1)
     try:
         spec = FeatureSpec(n_context_dims=n_context_dims, **feats)

@@ -183,11 +183,17 @@ def run_experiment(
         compiled = run.lower(*chunks[0]).compile()
         t1 = time.perf_counter()
         outs = []
-        for i, (h_chunk, k_chunk) in enumerate(chunks):
-            bar.set_postfix_str(
-                f"{name}: runs {i * chunk}-{min((i + 1) * chunk, batch)} of {batch}, "
-                f"{static.n_episodes} episodes each"
-            )
+        bar.set_postfix_str(f"{name}: {batch} runs x {static.n_episodes} episodes")
+        # The configuration's own bar: one step per chunk of runs, with its ETA.
+        inner = tqdm(
+            chunks,
+            desc=f"  {name}",
+            unit="chunk",
+            leave=False,
+            disable=not (progress and writer) or n_chunks == 1,
+            file=sys.stderr,
+        )
+        for h_chunk, k_chunk in inner:
             outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
         final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
         t2 = time.perf_counter()

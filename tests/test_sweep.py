@@ -76,6 +76,7 @@ def test_profile_and_overrides(tiny):
         ),
         (lambda t: t.replace("[grid]", "[grid]\nkappa = [1.0]"), r"unknown key \[grid\] kappa"),
         (lambda t: t.replace("[grid]", "[gird]"), r"unknown section \[gird\]"),
+        (lambda t: t + "\n[env]\nseeds = 3\n", r"unknown key \[env\] seeds for rastrigin"),
         (lambda t: t.replace('env = "rastrigin"', 'env = "pendulum"'), "unknown environment"),
         (lambda t: t + "\n[broken", "not valid TOML"),
         (lambda t: t.replace("chosen_at = 100", "chosen_at = 300"), "chosen_at must lie in"),
