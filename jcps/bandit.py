@@ -37,10 +37,15 @@ from jaxtyping import Array, Float, Int
 STRATEGIES = ("active", "round_robin")
 
 
+INTRINSIC_REWARDS = ("monotonic_progress", "best_reward", "one_step_progress")
+
+
 class BanditState(NamedTuple):
     N: Float[Array, " K"]  # discounted play counts
     S: Float[Array, " K"]  # discounted sums of intrinsic rewards
     t: Int[Array, ""]  # rounds played
+    last: Float[Array, " K"]  # the last extrinsic reward per arm (NaN: none yet)
+    best: Float[Array, " K"]  # the best extrinsic reward per arm (NaN: none yet)
 
 
 class DUCB(NamedTuple):
@@ -54,7 +59,8 @@ class DUCB(NamedTuple):
 def init(n_arms: int, dtype=None) -> BanditState:
     """No arm played yet."""
     dtype = dtype or jnp.result_type(float)
-    return BanditState(jnp.zeros(n_arms, dtype), jnp.zeros(n_arms, dtype), jnp.zeros((), jnp.int32))
+    zeros, none = jnp.zeros(n_arms, dtype), jnp.full(n_arms, jnp.nan, dtype)
+    return BanditState(zeros, zeros, jnp.zeros((), jnp.int32), none, none)
 
 
 def ucb(state: BanditState, hyper: DUCB) -> Float[Array, " K"]:
@@ -78,14 +84,38 @@ def select(state: BanditState, hyper: DUCB, strategy: str = "active") -> Int[Arr
     return jnp.where(state.t < n_arms, in_order, jnp.argmax(ucb(state, hyper)).astype(jnp.int32))
 
 
-def update(state: BanditState, arm, reward, hyper: DUCB) -> BanditState:
-    """Discount every arm by γ, then credit ``reward`` to ``arm``."""
+def update(state: BanditState, arm, reward, hyper: DUCB, extrinsic=None) -> BanditState:
+    """Discount every arm by γ, then credit the intrinsic ``reward`` to ``arm``;
+    ``extrinsic`` (the task's reward) updates the arm's last and best reward."""
     hit = jnp.arange(state.N.shape[0], dtype=jnp.int32) == jnp.asarray(arm, jnp.int32)
+    last, best = state.last, state.best
+    if extrinsic is not None:
+        last = jnp.where(hit, extrinsic, last)
+        best = jnp.where(hit, jnp.fmax(best, extrinsic), best)  # fmax: NaN means none
     return BanditState(
         hyper.gamma * state.N + hit.astype(state.N.dtype),
         hyper.gamma * state.S + jnp.where(hit, reward, 0.0),
         state.t + 1,
+        last,
+        best,
     )
+
+
+def intrinsic_reward(kind: str, r, arm, state: BanditState, upper):
+    """ρ of an episode with reward ``r`` in ``arm``'s context (0 without a baseline yet).
+
+    ``monotonic_progress`` uses ``upper`` (the PUBSVE V̂(s), the paper's choice);
+    ``best_reward`` and ``one_step_progress`` the arm's own best and last reward.
+    """
+    if kind == "monotonic_progress":
+        return monotonic_progress(r, upper)
+    if kind == "best_reward":
+        rho = best_reward(r, state.best[arm])
+    elif kind == "one_step_progress":
+        rho = one_step_progress(r, state.last[arm])
+    else:
+        raise ValueError(f"unknown intrinsic reward {kind!r}; choose one of {INTRINSIC_REWARDS}")
+    return jnp.where(jnp.isnan(rho), 0.0, rho)
 
 
 def monotonic_progress(r, baseline):

@@ -55,6 +55,7 @@ _ALGORITHM_KEYS = {
     "svr_iters": int,
     "svr_landmarks": int,
     "n_training_contexts": int,
+    "intrinsic_reward": str,
 }
 _HYPER_KEYS = {name: float for name in runner.Hyper._fields}
 _SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")

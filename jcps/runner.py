@@ -61,6 +61,8 @@ class Static:
             update), or the training contexts chosen episode by episode by the
             discounted-UCB bandit (``active``, paper §5) or in turn (``round_robin``).
         n_training_contexts: K, evenly spaced over the normalised box (a grid for M > 1).
+        intrinsic_reward: the bandit's reward: ``monotonic_progress`` (beyond the
+            PUBSVE V̂, the paper's choice), ``best_reward`` or ``one_step_progress``.
     """
 
     features: FeatureSpec
@@ -78,6 +80,7 @@ class Static:
     svr_landmarks: int = 64
     context_selection: str = "uniform"
     n_training_contexts: int = 17
+    intrinsic_reward: str = "monotonic_progress"
 
     def __post_init__(self):
         ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
@@ -92,6 +95,11 @@ class Static:
             raise ValueError(
                 f"unknown context_selection {self.context_selection!r}; "
                 f"choose one of {CONTEXT_SELECTIONS}"
+            )
+        if self.intrinsic_reward not in bandit.INTRINSIC_REWARDS:
+            raise ValueError(
+                f"unknown intrinsic_reward {self.intrinsic_reward!r}; "
+                f"choose one of {bandit.INTRINSIC_REWARDS}"
             )
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; choose one of {METHODS}")
@@ -278,9 +286,14 @@ def make_run(static: Static, env: Env):
                 s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
                 theta = policy.sample(key_episode, state.policy, phi_one(u), k["a_lo"], k["a_hi"])
                 r = env.reward_fn(s_raw, theta)
-                rho = bandit.monotonic_progress(r, pubsve.predict(upper, u[None])[0])
-                rho = jnp.where(fitted & jnp.isfinite(r), rho, 0.0)
-                return bandit.update(b, arm, rho, ducb), (u, theta, r)
+                baseline = pubsve.predict(upper, u[None])[0]
+                rho = bandit.intrinsic_reward(static.intrinsic_reward, r, arm, b, baseline)
+                if static.intrinsic_reward == "monotonic_progress":
+                    rho = jnp.where(fitted, rho, 0.0)
+                ok = jnp.isfinite(r)
+                rho = jnp.where(ok, rho, 0.0)
+                b = bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan))
+                return b, (u, theta, r)
 
             b, (u, theta, r) = jax.lax.scan(episode, state.bandit, jax.random.split(key, ue))
             return u, theta, r, b

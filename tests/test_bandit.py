@@ -88,3 +88,22 @@ def test_intrinsic_rewards():
     assert float(bandit.monotonic_progress(jnp.array(4.0), jnp.array(3.0))) == 1.0
     assert float(bandit.one_step_progress(jnp.array(1.0), jnp.array(3.0))) == -2.0
     assert float(bandit.best_reward(jnp.array(3.5), jnp.array(3.0))) == 0.5
+
+
+def test_progress_heuristics_use_per_arm_memory():
+    hyper = bandit.DUCB()
+    state = bandit.init(2)
+    # No memory yet: ρ = 0 for the memory-based heuristics.
+    assert float(bandit.intrinsic_reward("best_reward", jnp.array(1.0), 0, state, None)) == 0.0
+    state = bandit.update(state, 0, 0.0, hyper, extrinsic=jnp.array(1.0))
+    state = bandit.update(state, 0, 0.0, hyper, extrinsic=jnp.array(0.5))
+    assert float(state.best[0]) == 1.0 and float(state.last[0]) == 0.5
+    assert np.isnan(float(state.best[1]))
+    r = jnp.array(1.5)
+    assert float(bandit.intrinsic_reward("best_reward", r, 0, state, None)) == 0.5
+    assert float(bandit.intrinsic_reward("one_step_progress", r, 0, state, None)) == 1.0
+    assert float(bandit.intrinsic_reward("monotonic_progress", r, 0, state, 1.2)) == pytest.approx(
+        0.3
+    )
+    with pytest.raises(ValueError, match="unknown intrinsic reward"):
+        bandit.intrinsic_reward("surprise", r, 0, state, None)

@@ -140,8 +140,15 @@ def test_float32_run_is_finite():
         assert float(m.test_error[-1]) < float(m.test_error[0])
 
 
-@pytest.mark.parametrize("selection", ["round_robin", "active"])
-def test_context_selection_runs_episode_by_episode(selection):
+@pytest.mark.parametrize(
+    ("selection", "intrinsic"),
+    [
+        ("round_robin", "monotonic_progress"),
+        ("active", "monotonic_progress"),
+        ("active", "best_reward"),
+    ],
+)
+def test_context_selection_runs_episode_by_episode(selection, intrinsic):
     env = envs.make("catapult", n_test=11)
     static = runner.Static(
         FeatureSpec("nystroem", 1, gamma=10.0),
@@ -149,6 +156,7 @@ def test_context_selection_runs_episode_by_episode(selection):
         update_every=34,
         context_selection=selection,
         n_training_contexts=17,
+        intrinsic_reward=intrinsic,
     )
     run = runner.make_run(static, env)
     state, m = jax.jit(run)(runner.Hyper(epsilon=1.0), jax.random.key(0))
