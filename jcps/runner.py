@@ -260,7 +260,10 @@ def make_run(static: Static, env: Env):
         phi_of = jax.vmap(lambda s: features.apply(spec, fparams, s))
 
         selection = static.context_selection
-        needs_upper = static.method == "acreps" or selection != "uniform"
+        # PUBSVE serves aC-REPS's normalisation and the active bandit's baseline only.
+        needs_upper = static.method == "acreps" or (
+            selection == "active" and static.intrinsic_reward == "monotonic_progress"
+        )
         ducb = bandit.DUCB(hyper.ducb_gamma, hyper.ducb_B, hyper.ducb_xi)
         train_contexts = svr.grid_landmarks(static.n_training_contexts, M, dtype)
         phi_one = lambda s: features.apply(spec, fparams, s)  # noqa: E731
@@ -277,8 +280,8 @@ def make_run(static: Static, env: Env):
 
         def sequential_episodes(state: RunState, key):
             """Episode by episode: the bandit picks each context (SPEC §6)."""
-            upper = state.models.upper
-            fitted = jnp.any(upper.mask)  # ρ = 0 until the first PUBSVE fit
+            upper = state.models.upper if needs_upper else None
+            fitted = jnp.any(upper.mask) if needs_upper else None  # ρ = 0 before the first fit
 
             def episode(b, key_episode):
                 arm = bandit.select(b, ducb, selection)
@@ -286,10 +289,13 @@ def make_run(static: Static, env: Env):
                 s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
                 theta = policy.sample(key_episode, state.policy, phi_one(u), k["a_lo"], k["a_hi"])
                 r = env.reward_fn(s_raw, theta)
-                baseline = pubsve.predict(upper, u[None])[0]
-                rho = bandit.intrinsic_reward(static.intrinsic_reward, r, arm, b, baseline)
-                if static.intrinsic_reward == "monotonic_progress":
-                    rho = jnp.where(fitted, rho, 0.0)
+                if static.intrinsic_reward != "monotonic_progress":
+                    rho = bandit.intrinsic_reward(static.intrinsic_reward, r, arm, b, None)
+                elif needs_upper:
+                    baseline = pubsve.predict(upper, u[None])[0]
+                    rho = jnp.where(fitted, bandit.monotonic_progress(r, baseline), 0.0)
+                else:  # round robin ignores ρ: no baseline is fitted for it
+                    rho = jnp.zeros_like(r)
                 ok = jnp.isfinite(r)
                 rho = jnp.where(ok, rho, 0.0)
                 b = bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan))
