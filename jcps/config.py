@@ -11,7 +11,8 @@ Sections:
     [hyper]       defaults of the traced hyperparameters (``runner.Hyper``)
     [grid]        update_every = [...] (static: one compilation each) and lists of
                   traced hyperparameters (vmapped; their Cartesian product)
-    [profile.X]   overrides of [experiment] keys for ``--profile X``
+    [profile.X]   overrides of [experiment] keys for ``--profile X``, with optional
+                  [profile.X.algorithm] and [profile.X.grid] tables
 """
 
 from __future__ import annotations
@@ -171,6 +172,17 @@ def _env_parameters(name: str) -> set[str]:
     return set(inspect.signature(module.make).parameters)
 
 
+def context_dims(name: str, env_kwargs: dict) -> int:
+    """The benchmark's context dimension, without building it (no simulator loads)."""
+    import importlib
+
+    module = importlib.import_module(f"jcps.envs.{name}")
+    fixed = getattr(module, "CONTEXT_LOW", None)
+    if fixed is not None:
+        return len(fixed)
+    return int(env_kwargs.get("n_context_dims", 1))
+
+
 def load(path: str | Path, profile: str | None = None, **overrides) -> Experiment:
     """Read, validate and resolve an experiment file.
 
@@ -207,6 +219,7 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
             )
         table = dict(_section(profiles, profile, None))
         profile_algorithm = table.pop("algorithm", {})
+        profile_grid = table.pop("grid", {})
         exp |= _section({profile: table}, profile, _EXPERIMENT_KEYS)
     for key, value in overrides.items():
         if value is not None:
@@ -252,7 +265,7 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
             raise ConfigError(
                 f"unknown key [env] {key} for {exp['env']}; known keys: {sorted(known_env)}"
             )
-    n_context_dims = env_kwargs.get("n_context_dims", 1)
+    n_context_dims = context_dims(exp["env"], env_kwargs)
     try:
         spec = FeatureSpec(n_context_dims=n_context_dims, **feats)
     except ValueError as err:
@@ -263,6 +276,8 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         algorithm |= _section({"algorithm": profile_algorithm}, "algorithm", _ALGORITHM_KEYS)
     hyper = _section(data, "hyper", _HYPER_KEYS)
     grid_raw = _section(data, "grid", None)
+    if profile is not None:
+        grid_raw |= _section({"grid": profile_grid}, "grid", None)
     update_every = grid_raw.pop("update_every", [200])
     if not isinstance(update_every, list):
         update_every = [update_every]

@@ -266,6 +266,46 @@ def active_selection(folder: Path, out: Path, stem: str) -> list[Path]:
     return _save(fig, out, stem)
 
 
+def arm_throw(folder: Path, out: Path, stem: str) -> list[Path]:
+    """Fig. 4(a): the arm's geometry along the initial throw, side and top views."""
+    d = results.load_npz(Path(folder) / "arm_throw.npz")
+    frames, k_rel, flight = d["frames"], int(d["release_step"]), d["flight"]
+    lo, hi = d["context_low"], d["context_high"]
+    fig, (side, top) = plt.subplots(1, 2, figsize=(7.0, 3.0), width_ratios=[1.4, 1])
+    for k in range(0, len(frames), 5):
+        f = frames[k]
+        shade = str(0.75 - 0.6 * k / (len(frames) - 1))
+        side.plot(f[:-1, 1], f[:-1, 2], "-o", color=shade, ms=2, lw=1.2)
+        top.plot(f[:-1, 0], f[:-1, 1], "-", color=shade, lw=0.8)
+    f = frames[k_rel]
+    side.plot(f[:-1, 1], f[:-1, 2], "-o", color="C0", ms=2.5, lw=1.8, label="release, 140 ms")
+    side.plot(
+        frames[: k_rel + 1, -1, 1],
+        frames[: k_rel + 1, -1, 2],
+        color="C3",
+        lw=1,
+        label="ball in the hand",
+    )
+    side.plot(flight[:, 1], flight[:, 2], "--", color="C3", lw=1, label="ball flight")
+    side.plot([0, 0], [0, frames[0, 0, 2]], color="0.3", lw=3)  # pedestal
+    side.axhline(0, color="0.4", lw=0.8)
+    side.axvspan(lo[1], hi[1], ymax=0.04, color="C2", alpha=0.5, label="target area")
+    side.set_xlabel("y [m] (forward)")
+    side.set_ylabel("z [m]")
+    side.set_aspect("equal")
+    side.legend(fontsize=6, loc="upper right")
+    top.add_patch(
+        plt.Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], color="C2", alpha=0.3, lw=0)
+    )
+    top.plot(flight[:, 0], flight[:, 1], "--", color="C3", lw=1)
+    top.plot(*d["landing"], "kx", ms=6)
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.set_aspect("equal")
+    fig.suptitle("6-DOF arm (MuJoCo model of jcps): the initial throw, every 20 ms", fontsize=8)
+    return _save(fig, out, stem)
+
+
 def draw_all(results_root: Path, out: Path) -> list[Path]:
     """Every figure whose results exist under ``results_root``."""
     results_root = Path(results_root)
@@ -285,6 +325,17 @@ def draw_all(results_root: Path, out: Path) -> list[Path]:
     if (catapult / "manifest.json").exists():
         made += wilcoxon_table(catapult, out, "fig3b_catapult_wilcoxon")
         made += learning_curves(catapult, out, "fig3c_catapult_learning_curves", "Catapult")
+    throw = results_root / "arm"
+    if (throw / "arm_throw.npz").exists():
+        made += arm_throw(throw, out, "fig4a_arm_throw")
+    if (throw / "manifest.json").exists():
+        made += learning_curves(
+            throw,
+            out,
+            "fig4b_arm_learning_curves",
+            "Ball throwing (6-DOF arm, MJX)",
+            best_run=True,
+        )
     active = results_root / "catapult_active"
     if (active / "manifest.json").exists():
         made += active_selection(active, out, "fig5_catapult_active_selection")

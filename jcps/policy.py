@@ -21,6 +21,12 @@ from jaxtyping import Array, Float
 # Added to Σ after every fit so that it stays positive definite when the weights
 # collapse onto one sample (Σ d_i² → 1). Small against any σ that still explores.
 SIGMA_JITTER = 1e-12
+# Where the fitted Σ cannot be factored (fewer effective samples than parameters,
+# as for the arm's 60 DMP weights at ε = 2: rank-deficient, and float32 Cholesky
+# fails), this fraction of its mean variance is added to the diagonal: the
+# directions the samples did not span keep 1 % of the typical standard deviation.
+# Factorable fits are left exactly as they are.
+SIGMA_FLOOR = 1e-4
 
 
 class PolicyState(NamedTuple):
@@ -60,7 +66,8 @@ def fit(
 
     Wᵀ = (Φᵀ D Φ + λ I)⁻¹ Φᵀ D Θ and
     Σ = Σ_i d_i (θ_i − μ_i)(θ_i − μ_i)ᵀ / (1 − Σ d_i²), μ_i the OLD policy's mean at
-    s_i (``covariance_mean="old"``, the authors' library) or the NEW one's.
+    s_i (``covariance_mean="old"``, the authors' library) or the NEW one's. A Σ
+    that Cholesky cannot factor gets ``SIGMA_FLOOR`` of its mean variance added.
 
     Args:
         phi: features of the training samples.
@@ -89,5 +96,9 @@ def fit(
     diff = theta - mu
     denom = jnp.maximum(1.0 - jnp.sum(d**2), 1e-12)
     Sigma = (diff * d[:, None]).T @ diff / denom
-    Sigma = 0.5 * (Sigma + Sigma.T) + SIGMA_JITTER * jnp.eye(theta.shape[1], dtype=theta.dtype)
+    eye = jnp.eye(theta.shape[1], dtype=theta.dtype)
+    Sigma = 0.5 * (Sigma + Sigma.T) + SIGMA_JITTER * eye
+    factorable = jnp.all(jnp.isfinite(jnp.linalg.cholesky(Sigma)))
+    floor = SIGMA_FLOOR * jnp.trace(Sigma) / theta.shape[1]
+    Sigma = jnp.where(factorable, Sigma, Sigma + floor * eye)
     return PolicyState(W, Sigma)

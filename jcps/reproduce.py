@@ -15,7 +15,7 @@ from pathlib import Path
 
 from jcps import config, figures, illustrations, sweep
 
-EXPERIMENTS = ("rastrigin", "catapult", "catapult_active")
+EXPERIMENTS = ("rastrigin", "catapult", "arm", "catapult_active")
 ROOT = Path(__file__).resolve().parent.parent
 
 

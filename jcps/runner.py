@@ -338,7 +338,9 @@ def make_run(static: Static, env: Env):
                 phi_t, theta_t, sol.d, state.policy, hyper.ridge, static.covariance_mean
             )
             # A failed update (non-finite fit) keeps the old policy and is counted.
-            ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(jnp.isfinite(fitted.Sigma))
+            ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(
+                jnp.isfinite(jnp.linalg.cholesky(fitted.Sigma))
+            )
             new_policy = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, state.policy)
             metrics = dict(
                 test_error=test_error(new_policy, fparams, k),

@@ -63,3 +63,18 @@ def test_bad_covariance_mean():
             0.0,
             "newest",
         )
+
+
+def test_rank_deficient_fit_stays_factorable_in_float32():
+    """30 weighted samples of 60 parameters: Σ is floored, not left singular."""
+    rng = np.random.default_rng(3)
+    theta = jnp.asarray(rng.normal(0, 50, (30, 60)), jnp.float32)
+    phi = jnp.ones((30, 1), jnp.float32)
+    d = jnp.asarray(rng.dirichlet(np.ones(30)), jnp.float32)
+    old = policy.init(jnp.zeros(60, jnp.float32), 1, 50.0)
+    new = policy.fit(phi, theta, d, old, ridge=1e-4)
+    L = np.asarray(jnp.linalg.cholesky(new.Sigma))
+    assert np.all(np.isfinite(L))
+    # the floor is SIGMA_FLOOR of the mean variance, no more
+    raw = np.asarray(new.Sigma) - policy.SIGMA_FLOOR * np.trace(new.Sigma) / 60 * np.eye(60)
+    assert np.linalg.eigvalsh(raw.astype(np.float64)).min() < 1e-2 * np.trace(raw) / 60

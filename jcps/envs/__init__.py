@@ -2,11 +2,11 @@
 
 from jcps.envs.base import Env
 
-ENV_NAMES = ("rastrigin", "catapult")
+ENV_NAMES = ("rastrigin", "catapult", "arm")
 
 
 def make(name: str, **kwargs) -> Env:
-    """Build a benchmark by name (``rastrigin``, ``catapult``)."""
+    """Build a benchmark by name (``rastrigin``, ``catapult``, ``arm``)."""
     if name == "rastrigin":
         from jcps.envs import rastrigin
 
@@ -15,6 +15,10 @@ def make(name: str, **kwargs) -> Env:
         from jcps.envs import catapult
 
         return catapult.make(**kwargs)
+    if name == "arm":
+        from jcps.envs import arm
+
+        return arm.make(**kwargs)
     raise ValueError(f"unknown environment {name!r}; choose one of {ENV_NAMES}")
 
 
