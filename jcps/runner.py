@@ -21,6 +21,7 @@ Example:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -203,8 +204,43 @@ class Metrics(NamedTuple):
     final_context_errors: Float[Array, " T"]  # the final policy's error per test context
 
 
-def make_run(static: Static, env: Env):
-    """Build ``run(hyper, key) -> (RunState, Metrics)`` for one run (pure, jittable)."""
+class Parts(NamedTuple):
+    """A run's steps, closed over one run's hyperparameters and feature parameters."""
+
+    init_state: Callable
+    update: Callable
+    learn: Callable
+    sample_batch: Callable
+    choose: Callable
+    observe: Callable
+    raw: Callable
+    test_error: Callable
+    context_errors: Callable
+
+
+class Core(NamedTuple):
+    """The pure steps of a run, for the batched runner and the ask/tell learner.
+
+    ``run(hyper, key)`` is the whole run. The others are its pieces, each a pure
+    function that takes the hyperparameters first:
+    ``init(hyper, key) -> (state, update_keys)``;
+    ``sample_batch(hyper, state, key_update) -> (u, θ, key_select)`` (uniform
+    contexts); ``choose(hyper, state, bandit, key_episode) -> (arm, u, θ)`` and
+    ``observe(hyper, state, bandit, arm, u, r) -> bandit`` (one bandit episode);
+    ``learn(hyper, state, u, θ, r, bandit, key_select) -> (state, metrics)``.
+    Contexts u are normalised onto [0, 1]^M.
+    """
+
+    run: Callable
+    init: Callable
+    sample_batch: Callable
+    choose: Callable
+    observe: Callable
+    learn: Callable
+
+
+def make_core(static: Static, env: Env) -> Core:
+    """Build the pure steps of a run (``Core``); ``make_run`` is ``make_core(...).run``."""
     if static.features.n_context_dims != env.n_context_dims:
         raise ValueError(
             f"features are for {static.features.n_context_dims}-D contexts but "
@@ -244,19 +280,9 @@ def make_run(static: Static, env: Env):
         with jax.default_matmul_precision("highest"):
             return _run(hyper, key)
 
-    def _run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
-        dtype = jnp.result_type(float)
+    def _parts(hyper: Hyper, fparams, dtype) -> Parts:
+        """The run's steps for given (cast) hyperparameters and feature parameters."""
         k = consts(dtype)
-        hyper = Hyper(*(jnp.asarray(h, dtype) for h in hyper))
-        key_features, key_updates = jax.random.split(key)
-        fparams = features.init(spec, key_features, dtype)
-        pol = policy.init(k["mean0"], spec.n_features, hyper.sigma0)
-        history = History(
-            jnp.zeros((cap, M), dtype),
-            jnp.zeros((cap, N), dtype),
-            jnp.zeros((cap,), dtype),
-            jnp.zeros((), jnp.int32),
-        )
         phi_of = jax.vmap(lambda s: features.apply(spec, fparams, s))
 
         selection = static.context_selection
@@ -268,47 +294,58 @@ def make_run(static: Static, env: Env):
         train_contexts = svr.grid_landmarks(static.n_training_contexts, M, dtype)
         phi_one = lambda s: features.apply(spec, fparams, s)  # noqa: E731
 
-        def batch_episodes(state: RunState, key):
-            """``update_every`` episodes at once, contexts uniform over the box."""
+        def sample_batch(state: RunState, key):
+            """``update_every`` contexts uniform over the box and their parameters."""
             key_contexts, key_theta = jax.random.split(key)
             u = jax.random.uniform(key_contexts, (ue, M), dtype)
-            s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
             theta = jax.vmap(
                 lambda kk, p: policy.sample(kk, state.policy, p, k["a_lo"], k["a_hi"])
             )(jax.random.split(key_theta, ue), phi_of(u))
-            return u, theta, jax.vmap(env.reward_fn)(s_raw, theta), state.bandit
+            return u, theta
+
+        def raw(u):
+            return k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
+
+        def batch_episodes(state: RunState, key):
+            """``update_every`` episodes at once, contexts uniform over the box."""
+            u, theta = sample_batch(state, key)
+            return u, theta, jax.vmap(env.reward_fn)(raw(u), theta), state.bandit
+
+        def choose(state: RunState, b, key_episode):
+            """One episode's training context (the bandit's arm) and parameters."""
+            arm = bandit.select(b, ducb, selection)
+            u = train_contexts[arm]
+            theta = policy.sample(key_episode, state.policy, phi_one(u), k["a_lo"], k["a_hi"])
+            return arm, u, theta
+
+        def observe(state: RunState, b, arm, u, r):
+            """The bandit's update with the episode's intrinsic reward ρ."""
+            upper = state.models.upper if needs_upper else None
+            fitted = jnp.any(upper.mask) if needs_upper else None  # ρ = 0 before the first fit
+            if static.intrinsic_reward != "monotonic_progress":
+                rho = bandit.intrinsic_reward(static.intrinsic_reward, r, arm, b, None)
+            elif needs_upper:
+                baseline = pubsve.predict(upper, u[None])[0]
+                rho = jnp.where(fitted, bandit.monotonic_progress(r, baseline), 0.0)
+            else:  # round robin ignores ρ: no baseline is fitted for it
+                rho = jnp.zeros_like(r)
+            ok = jnp.isfinite(r)
+            rho = jnp.where(ok, rho, 0.0)
+            return bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan))
 
         def sequential_episodes(state: RunState, key):
             """Episode by episode: the bandit picks each context (SPEC §6)."""
-            upper = state.models.upper if needs_upper else None
-            fitted = jnp.any(upper.mask) if needs_upper else None  # ρ = 0 before the first fit
 
             def episode(b, key_episode):
-                arm = bandit.select(b, ducb, selection)
-                u = train_contexts[arm]
-                s_raw = k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
-                theta = policy.sample(key_episode, state.policy, phi_one(u), k["a_lo"], k["a_hi"])
-                r = env.reward_fn(s_raw, theta)
-                if static.intrinsic_reward != "monotonic_progress":
-                    rho = bandit.intrinsic_reward(static.intrinsic_reward, r, arm, b, None)
-                elif needs_upper:
-                    baseline = pubsve.predict(upper, u[None])[0]
-                    rho = jnp.where(fitted, bandit.monotonic_progress(r, baseline), 0.0)
-                else:  # round robin ignores ρ: no baseline is fitted for it
-                    rho = jnp.zeros_like(r)
-                ok = jnp.isfinite(r)
-                rho = jnp.where(ok, rho, 0.0)
-                b = bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan))
-                return b, (u, theta, r)
+                arm, u, theta = choose(state, b, key_episode)
+                r = env.reward_fn(raw(u), theta)
+                return observe(state, b, arm, u, r), (u, theta, r)
 
             b, (u, theta, r) = jax.lax.scan(episode, state.bandit, jax.random.split(key, ue))
             return u, theta, r, b
 
-        def update(state: RunState, key_update):
-            key_episodes, key_select = jax.random.split(key_update)
-            # The episodes under the fixed policy.
-            run_episodes = batch_episodes if selection == "uniform" else sequential_episodes
-            u, theta, r, bandit_state = run_episodes(state, key_episodes)
+        def learn(state: RunState, u, theta, r, bandit_state, key_select):
+            """Store the batch, choose the training set, solve the dual, refit."""
             h = state.history
             h = History(
                 jax.lax.dynamic_update_slice(h.s, u, (h.n, jnp.int32(0))),
@@ -343,7 +380,6 @@ def make_run(static: Static, env: Env):
             )
             new_policy = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, state.policy)
             metrics = dict(
-                test_error=test_error(new_policy, fparams, k),
                 mean_reward=jnp.sum(jnp.where(jnp.isfinite(r), r, 0.0))
                 / jnp.maximum(jnp.sum(jnp.isfinite(r)), 1).astype(dtype),
                 eta=sol.eta,
@@ -426,24 +462,99 @@ def make_run(static: Static, env: Env):
             extra = extra | dict(svr_kkt=s_info.kkt_violation)
             return RewardModels(upper, index, level.beta), idx, mask, extra
 
-        models0 = svr_landmarks = None
+        svr_landmarks = None
         if static.svr_landmarks > 0:
             svr_landmarks = svr.grid_landmarks(static.svr_landmarks, M, dtype)
-        if needs_upper:
-            models0 = RewardModels(
-                pubsve.empty(static.pubsve_capacity, M, dtype=dtype),
-                jnp.full(n_svr, -1, jnp.int32),
-                jnp.zeros(n_svr, dtype),
+
+        def init_state(pol, history):
+            models0 = None
+            if needs_upper:
+                models0 = RewardModels(
+                    pubsve.empty(static.pubsve_capacity, M, dtype=dtype),
+                    jnp.full(n_svr, -1, jnp.int32),
+                    jnp.zeros(n_svr, dtype),
+                )
+            bandit0 = (
+                None if selection == "uniform" else bandit.init(train_contexts.shape[0], dtype)
             )
-        bandit0 = None if selection == "uniform" else bandit.init(train_contexts.shape[0], dtype)
-        state0 = RunState(pol, history, fparams, models0, bandit0)
-        err0 = test_error(pol, fparams, k)
-        state, m = jax.lax.scan(update, state0, jax.random.split(key_updates, static.n_updates))
+            return RunState(pol, history, fparams, models0, bandit0)
+
+        def update(state: RunState, key_update):
+            key_episodes, key_select = jax.random.split(key_update)
+            # The episodes under the fixed policy.
+            run_episodes = batch_episodes if selection == "uniform" else sequential_episodes
+            u, theta, r, bandit_state = run_episodes(state, key_episodes)
+            state, metrics = learn(state, u, theta, r, bandit_state, key_select)
+            metrics["test_error"] = test_error(state.policy, fparams, k)
+            return state, metrics
+
+        return Parts(
+            init_state=init_state,
+            update=update,
+            learn=learn,
+            sample_batch=sample_batch,
+            choose=choose,
+            observe=observe,
+            raw=raw,
+            test_error=lambda pol: test_error(pol, fparams, k),
+            context_errors=lambda pol: context_errors(pol, fparams, k),
+        )
+
+    def cast(hyper: Hyper) -> Hyper:
+        dtype = jnp.result_type(float)
+        return Hyper(*(jnp.asarray(h, dtype) for h in hyper))
+
+    def parts_of(hyper: Hyper, state: RunState) -> Parts:
+        return _parts(cast(hyper), state.feature_params, jnp.result_type(float))
+
+    def init(hyper: Hyper, key: jax.Array) -> tuple[RunState, jax.Array]:
+        """The run's initial state and its per-update keys [n_updates]."""
+        dtype = jnp.result_type(float)
+        hyper = cast(hyper)
+        k = consts(dtype)
+        key_features, key_updates = jax.random.split(key)
+        fparams = features.init(spec, key_features, dtype)
+        pol = policy.init(k["mean0"], spec.n_features, hyper.sigma0)
+        history = History(
+            jnp.zeros((cap, M), dtype),
+            jnp.zeros((cap, N), dtype),
+            jnp.zeros((cap,), dtype),
+            jnp.zeros((), jnp.int32),
+        )
+        state0 = _parts(hyper, fparams, dtype).init_state(pol, history)
+        return state0, jax.random.split(key_updates, static.n_updates)
+
+    def _run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
+        state0, update_keys = init(hyper, key)
+        parts = parts_of(hyper, state0)
+        err0 = parts.test_error(state0.policy)
+        state, m = jax.lax.scan(parts.update, state0, update_keys)
         m["test_error"] = jnp.concatenate([err0[None], m["test_error"]])
-        m["final_context_errors"] = context_errors(state.policy, fparams, k)
+        m["final_context_errors"] = parts.context_errors(state.policy)
         return state, Metrics(**m)
 
-    return run
+    def sample_batch(hyper, state, key_update):
+        """Uniform contexts: the update's batch (u, θ) and the key of its training set."""
+        key_episodes, key_select = jax.random.split(key_update)
+        u, theta = parts_of(hyper, state).sample_batch(state, key_episodes)
+        return u, theta, key_select
+
+    def choose(hyper, state, b, key_episode):
+        return parts_of(hyper, state).choose(state, b, key_episode)
+
+    def observe(hyper, state, b, arm, u, r):
+        return parts_of(hyper, state).observe(state, b, arm, u, r)
+
+    def learn(hyper, state, u, theta, r, b, key_select):
+        with jax.default_matmul_precision("highest"):
+            return parts_of(hyper, state).learn(state, u, theta, r, b, key_select)
+
+    return Core(run, init, sample_batch, choose, observe, learn)
+
+
+def make_run(static: Static, env: Env):
+    """Build ``run(hyper, key) -> (RunState, Metrics)`` for one run (pure, jittable)."""
+    return make_core(static, env).run
 
 
 def episodes(static: Static) -> np.ndarray:
