@@ -56,6 +56,12 @@ def _scale_note(manifest: dict) -> str:
         note += f" — reduced '{cfg['profile']}' profile, not the paper's scale"
     elif manifest.get("device", {}).get("platform") == "cpu":
         note += " — the paper's scale, run on the CPU"
+    else:
+        note += f" — {manifest.get('device', {}).get('kind', 'GPU')}"
+    expected = len(cfg["methods"]) * len(cfg["grid"]["update_every"])
+    done = len(manifest.get("configurations", {}))
+    if done < expected:
+        note += f"\nincomplete grid: {done} of {expected} (method, update_every) configurations"
     return note
 
 
