@@ -83,6 +83,52 @@ def bench_jcps(
     }
 
 
+def bench_ask_tell(n_updates: int = 5, update_every: int = 200) -> dict:
+    """Overhead of the ask/tell learner: round trips between updates and the update."""
+    from jcps import Learner
+    from jcps.envs import catapult
+
+    env = envs.make("catapult")
+    learner = Learner(
+        env.context_low,
+        env.context_high,
+        env.action_low,
+        env.action_high,
+        env.initial_mean,
+        method="acreps",
+        features="nystroem",
+        update_every=update_every,
+        max_episodes=(n_updates + 1) * update_every,
+        algorithm=dict(svr_max_samples=1000, svr_iters=150),
+    )
+    rewards = [
+        float(r)
+        for r in catapult.shoot(
+            np.full(update_every, 5.0), np.tile(env.initial_mean, (update_every, 1))
+        )
+    ]
+    for r in rewards:  # first update: compiles
+        learner.ask()
+        learner.tell(r)
+    trips, updates = [], []
+    for _ in range(n_updates):
+        for r in rewards[:-1]:
+            t0 = time.perf_counter()
+            learner.ask()
+            learner.tell(r)
+            trips.append(time.perf_counter() - t0)
+        learner.ask()
+        t0 = time.perf_counter()
+        learner.tell(rewards[-1])
+        updates.append(time.perf_counter() - t0)
+    batched = bench_jcps(1, n_updates * update_every, update_every, "acreps", "catapult")
+    return dict(
+        round_trip_us=1e6 * float(np.median(trips)),
+        update_ms=1e3 * float(np.median(updates)),
+        batched_us_per_episode=1e6 / batched["episodes_per_s"],
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__)
     parser.add_argument("--ref-episodes", type=int, default=2000)
@@ -138,6 +184,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:12} {row['episodes_per_s']:>12,.0f} episodes/s   {slow:5.2f}x the batched time"
         )
     rows["context_selection"] = selection
+    rows["ask_tell"] = bench_ask_tell()
+    a = rows["ask_tell"]
+    print(
+        f"\nask/tell (catapult, aC-REPS, update every 200): one ask + tell round trip "
+        f"{a['round_trip_us']:.0f} µs between updates; one update inside tell "
+        f"{a['update_ms']:.1f} ms; the batched runner {a['batched_us_per_episode']:.2f} µs "
+        f"per episode of one run"
+    )
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps({"device": str(device), **rows}, indent=2))
