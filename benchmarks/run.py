@@ -83,6 +83,32 @@ def bench_jcps(
     }
 
 
+def bench_arm(n_throws: int = 256) -> dict:
+    """Throws per second: the jitted, vmapped MJX rollout against C MuJoCo on all cores
+    (``mujoco.rollout``) on the same model and the same joint targets."""
+    import jax.numpy as jnp
+
+    from jcps.envs import arm
+
+    rng = np.random.default_rng(0)
+    W = jnp.asarray(arm.initial_weights() + rng.normal(0, 50, (n_throws, 60)), jnp.float32)
+    mjx_fn = jax.jit(jax.vmap(arm.release_state))
+    targets = np.asarray(jax.jit(jax.vmap(arm.joint_targets))(W))[:, : arm.RELEASE_STEP + 1]
+    jax.block_until_ready(mjx_fn(W))
+    arm.release_states_c(targets)
+    t0 = time.perf_counter()
+    jax.block_until_ready(mjx_fn(W))
+    t1 = time.perf_counter()
+    arm.release_states_c(targets)
+    t2 = time.perf_counter()
+    return dict(
+        n_throws=n_throws,
+        mjx_throws_per_s=n_throws / (t1 - t0),
+        c_throws_per_s=n_throws / (t2 - t1),
+        ratio=(t2 - t1) / (t1 - t0),
+    )
+
+
 def bench_ask_tell(n_updates: int = 5, update_every: int = 200) -> dict:
     """Overhead of the ask/tell learner: round trips between updates and the update."""
     from jcps import Learner
@@ -184,6 +210,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:12} {row['episodes_per_s']:>12,.0f} episodes/s   {slow:5.2f}x the batched time"
         )
     rows["context_selection"] = selection
+    rows["arm"] = bench_arm(4096 if device.platform == "gpu" else 256)
+    a = rows["arm"]
+    print(
+        f"\narm throw (140 ms, 70 physics steps), {a['n_throws']} throws: MJX vmapped "
+        f"{a['mjx_throws_per_s']:,.0f}/s, C MuJoCo (mujoco.rollout, all cores) "
+        f"{a['c_throws_per_s']:,.0f}/s, MJX/C {a['ratio']:.2f}x"
+    )
     rows["ask_tell"] = bench_ask_tell()
     a = rows["ask_tell"]
     print(

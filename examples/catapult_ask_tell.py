@@ -36,8 +36,11 @@ def main():
     targets, best, _ = catapult.best_rewards(21)
 
     def test_error():
-        return float(np.mean([best[i] - catapult.shoot(s, learner.mean([s]))[0]
-                              for i, s in enumerate(targets)]))
+        return float(
+            np.mean(
+                [best[i] - catapult.shoot(s, learner.mean([s]))[0] for i, s in enumerate(targets)]
+            )
+        )
 
     print(f"episode     0: test error {test_error():.3f}")
     for _ in range(args.episodes):

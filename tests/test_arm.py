@@ -103,3 +103,10 @@ def test_host_callback_path_equals_mjx(mjx_throws):
     np.testing.assert_allclose(np.asarray(r_c), r_mjx, atol=1e-8)
     with pytest.raises(ValueError, match="simulator"):
         arm.make(simulator="bullet")
+
+
+def test_vmap_over_throws_equals_a_loop(mjx_throws):
+    """The vmapped MJX rollout (the sweeps' path) equals the sequential lax.map."""
+    pos, vel = jax.jit(jax.vmap(arm.release_state))(jnp.asarray(WEIGHTS))
+    np.testing.assert_allclose(np.asarray(pos), np.asarray(mjx_throws[1]), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(vel), np.asarray(mjx_throws[2]), rtol=1e-12, atol=1e-11)
