@@ -50,10 +50,15 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
 
 
 def _scale_note(manifest: dict) -> str:
+    """The scale and the hardware, for every figure's title."""
     cfg = manifest["config"]
     note = f"{cfg['n_runs']} runs × {cfg['n_episodes']:,} episodes"
+    kinds = [c.get("device") for c in manifest.get("configurations", {}).values()]
+    counts = {k: kinds.count(k) for k in dict.fromkeys(kinds) if k}
     if not cfg.get("paper_scale", cfg.get("profile") == "paper"):
         note += f" — reduced '{cfg['profile']}' profile, not the paper's scale"
+    elif len(counts) > 1:  # resumed on other hardware: say which ran where
+        note += " — configurations run on " + ", ".join(f"{k} ({n})" for k, n in counts.items())
     elif manifest.get("device", {}).get("platform") == "cpu":
         note += " — the paper's scale, run on the CPU"
     else:

@@ -155,7 +155,10 @@ def run_experiment(
         "configurations": {},
     }
     if resume and manifest_path.exists():
-        manifest["configurations"] = results.load_json(manifest_path).get("configurations", {})
+        earlier = results.load_json(manifest_path)
+        manifest["configurations"] = earlier.get("configurations", {})
+        for entry in manifest["configurations"].values():  # written before it was recorded
+            entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
 
     todo = [(m, ue) for m in exp.methods for ue in exp.update_every]
     bar = tqdm(
@@ -216,6 +219,7 @@ def run_experiment(
         manifest["configurations"][name] = {
             "method": method,
             "update_every": ue,
+            "device": devices[0].device_kind,
             "compile_time_s": t1 - t0,
             "run_time_s": t2 - t1,
             "episodes_per_s": n_eps / (t2 - t1),
