@@ -8,7 +8,9 @@ set -u
 budget=$1; shift
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-# Autotuning every float32 GEMM shape made one aC-REPS compile take ~4 min on an H200.
+# A guess, not a measurement: one aC-REPS compile took ~4 min on an H200 with the defaults,
+# and GEMM autotuning is the usual cause; with this flag on an H100 every arm configuration
+# (C-REPS and aC-REPS alike) compiled in 92-98 s, dominated by MJX.
 export XLA_FLAGS="${XLA_FLAGS:---xla_gpu_autotune_level=0}"
 if ls .whl/*.whl >/dev/null 2>&1; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
