@@ -125,7 +125,7 @@ def bench_ask_tell(n_updates: int = 5, update_every: int = 200) -> dict:
         features="nystroem",
         update_every=update_every,
         max_episodes=(n_updates + 1) * update_every,
-        algorithm=dict(svr_max_samples=1000, svr_iters=150),
+        algorithm=dict(svr_max_samples=1000),
     )
     rewards = [
         float(r)

@@ -62,7 +62,7 @@ def main():
         update_every=200,
         max_episodes=args.episodes,
         hyper=dict(epsilon=2.0, sigma0=50.0, ridge=1e-4),
-        algorithm=dict(svr_max_samples=1000, svr_iters=150),
+        algorithm=dict(svr_max_samples=1000),
     )
     tests = arm.test_contexts(5)
 

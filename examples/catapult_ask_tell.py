@@ -31,7 +31,7 @@ def main():
         update_every=200,
         max_episodes=args.episodes,
         hyper=dict(epsilon=0.2, ridge=1e-4, sigma0=1.0),
-        algorithm=dict(svr_max_samples=1000, svr_iters=150),
+        algorithm=dict(svr_max_samples=1000),
     )
     targets, best, _ = catapult.best_rewards(21)
 

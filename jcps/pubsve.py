@@ -39,7 +39,7 @@ from jcps.kernels import rbf
 
 # Coordinate steps per loop iteration: the sweep is sequential, so loop overhead,
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
-UNROLL = 8
+UNROLL = 4
 
 
 class PubsveModel(NamedTuple):
@@ -111,7 +111,8 @@ def fit(
         new = jnp.maximum(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / diag[i])
         new = jnp.where(mask[i], new, 0.0)
         delta = new - lam[i]
-        return lam.at[i].set(new), Qlam + delta * Q[:, i], jnp.maximum(change, jnp.abs(delta))
+        # Q is symmetric: row i is column i, and a row is contiguous in memory.
+        return lam.at[i].set(new), Qlam + delta * Q[i], jnp.maximum(change, jnp.abs(delta))
 
     def sweep(carry):
         lam, Qlam, _, k = carry

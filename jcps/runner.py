@@ -55,9 +55,10 @@ class Static:
         pubsve_capacity: support vectors carried between PUBSVE fits.
         pubsve_max_sweeps, pubsve_tol: the SOR budget and stopping rule.
         svr_max_samples: the SVR's uniform subsample of the history (reservoir).
-        svr_iters: proximal-gradient iterations per SVR fit (warm-started).
+        svr_iters: SVR solver steps per fit (ADMM with landmarks; warm-started).
         svr_landmarks: Nyström landmarks of the SVR's kernel (a grid over the
-            normalised context box); 0 uses the exact kernel.
+            normalised context box); 0 uses the exact kernel; −1 (the default)
+            16 on 1-D contexts and 8 per axis on more (``svr.default_landmarks``).
         context_selection: ``uniform`` (contexts drawn from the box, a batch per
             update), or the training contexts chosen episode by episode by the
             discounted-UCB bandit (``active``, paper §5) or in turn (``round_robin``).
@@ -77,8 +78,8 @@ class Static:
     pubsve_max_sweeps: int = 50
     pubsve_tol: float = 1e-4
     svr_max_samples: int = 5000
-    svr_iters: int = 300
-    svr_landmarks: int = 64
+    svr_iters: int = 50
+    svr_landmarks: int = -1
     context_selection: str = "uniform"
     n_training_contexts: int = 17
     intrinsic_reward: str = "monotonic_progress"
@@ -86,8 +87,11 @@ class Static:
     def __post_init__(self):
         ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
         ints += ("pubsve_capacity", "pubsve_max_sweeps", "svr_max_samples", "svr_iters")
-        if not isinstance(self.svr_landmarks, int) or self.svr_landmarks < 0:
-            raise ValueError(f"svr_landmarks must be an integer >= 0, got {self.svr_landmarks!r}")
+        if not isinstance(self.svr_landmarks, int) or self.svr_landmarks < -1:
+            raise ValueError(
+                f"svr_landmarks must be an integer >= 0, or -1 (automatic), "
+                f"got {self.svr_landmarks!r}"
+            )
         for name in ints:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
@@ -463,8 +467,11 @@ def make_core(static: Static, env: Env) -> Core:
             return RewardModels(upper, index, level.beta), idx, mask, extra
 
         svr_landmarks = None
-        if static.svr_landmarks > 0:
-            svr_landmarks = svr.grid_landmarks(static.svr_landmarks, M, dtype)
+        if static.svr_landmarks != 0:
+            n_landmarks = static.svr_landmarks
+            if n_landmarks < 0:
+                n_landmarks = svr.default_landmarks(M)
+            svr_landmarks = svr.grid_landmarks(n_landmarks, M, dtype)
 
         def init_state(pol, history):
             models0 = None

@@ -4,17 +4,27 @@ The standard dual (Smola & Schölkopf 2004) in β = α − α*:
 
     min_β  ½ βᵀKβ − yᵀβ + ε‖β‖₁   s.t.  Σ β = 0,  −C ≤ β ≤ C,
 
-f(s) = Σ β_i k(s_i, s) + b. Solved by accelerated proximal gradient (FISTA with
-adaptive restart): every step is one matrix-vector product (dense, so it runs at
-GPU speed) and a proximal step whose equality constraint is met by bisection on
-its multiplier. The intercept b comes from the KKT conditions of the free support
-vectors. Warm starts: ``fit`` takes the previous β.
+f(s) = Σ β_i k(s_i, s) + b.
 
-Optionally (``landmarks``) the kernel is replaced by its Nyström approximation
-K ≈ ZZᵀ, Z = K_nm K_mm^{-1/2} (Williams & Seeger 2001): a matrix-vector product
-then costs 2nm instead of n², and no n × n matrix is stored. On 1-D and 2-D
-contexts with the paper's smooth kernel widths, a grid of landmarks over the
-normalised context box reproduces the exact fit (tests compare both with sklearn).
+Two solvers, one per kernel:
+
+- Nyström (``landmarks``, the runner's default): the kernel is replaced by its
+  Nyström approximation K ≈ ZZᵀ, Z = K_nm K_mm^{-1/2} (Williams & Seeger 2001),
+  and the equivalent primal in the m-dimensional feature space,
+  min ½‖w‖² + C Σ max(0, |Z_i w + b − z_i| − ε), is solved by ADMM: each step is
+  two products with the n × (m+1) matrix [Z 1], a solve with a fixed
+  (m+1) × (m+1) Cholesky factor and an elementwise proximal map. No bisection, no
+  n × n matrix; 50 steps reach sklearn's fit more closely than 2000 FISTA steps.
+  On 1-D and 2-D contexts with the paper's smooth kernel widths, a grid of
+  landmarks over the normalised context box reproduces the exact fit (tests
+  compare both with sklearn). β = −ρy comes from the ADMM multiplier.
+- Exact kernel (``landmarks=None``): accelerated proximal gradient on the dual
+  (FISTA with adaptive restart): one product with K per step and a proximal step
+  whose equality constraint is met by bisection on its multiplier; the intercept b
+  comes from the KKT conditions of the free support vectors. It converges
+  sublinearly (thousands of steps); it is the reference path for small n.
+
+Warm starts: ``fit`` takes the previous β.
 
 Rewards are standardised (z-score) before the fit and mapped back (SPEC §4).
 
@@ -38,6 +48,10 @@ from jaxtyping import Array, Bool, Float
 from jcps.kernels import rbf
 
 N_BISECT = 30  # brackets shrink by 2^-30: below float32 resolution
+# ADMM (Nyström path): penalty in standardised units (C = 1) and over-relaxation;
+# ρ = 3 converged fastest over n = 200 … 5000, M = 1, 2, γ = 0.5 … 30 (docs/decisions.md).
+ADMM_RHO = 3.0
+ADMM_RELAX = 1.6
 
 
 class SVRModel(NamedTuple):
@@ -72,6 +86,7 @@ def _prox(v, t, epsilon, C, mask):
 
     lo = jnp.min(jnp.where(mask, v, jnp.inf)) - t * epsilon - C
     hi = jnp.max(jnp.where(mask, v, -jnp.inf)) + t * epsilon + C
+    lo, hi = jnp.where(jnp.any(mask), lo, 0.0), jnp.where(jnp.any(mask), hi, 0.0)  # no samples
 
     def step(_, bounds):
         lo, hi = bounds
@@ -96,7 +111,7 @@ def fit(
     gamma,
     C=1.0,
     epsilon=0.1,
-    n_iter: int = 300,
+    n_iter: int = 50,
     beta0: Float[Array, " n"] | None = None,
     landmarks: Float[Array, "m M"] | None = None,
 ) -> tuple[SVRModel, SVRInfo]:
@@ -108,7 +123,8 @@ def fit(
         mask: which rows take part.
         gamma: RBF width.
         C, epsilon: the SVR's box and tube (sklearn's defaults).
-        n_iter: proximal-gradient iterations (static).
+        n_iter: iterations (static): ADMM steps with ``landmarks``, proximal-gradient
+            steps with the exact kernel (which needs many more, see the module text).
         beta0: previous dual coefficients (standardised units) for a warm start.
         landmarks: Nyström landmarks; None uses the exact n × n kernel.
 
@@ -121,49 +137,114 @@ def fit(
     y_std = jnp.sqrt(jnp.sum(jnp.where(mask, (y - y_mean) ** 2, 0.0)) / n)
     y_scale = jnp.where(y_std > 1e-12 * (1 + jnp.abs(y_mean)), y_std, 1.0)
     z = jnp.where(mask, (y - y_mean) / y_scale, 0.0)
+    C = jnp.asarray(C, dtype)
+    epsilon = jnp.asarray(epsilon, dtype)
+    beta0 = jnp.zeros_like(z) if beta0 is None else jnp.where(mask, beta0, 0.0)
+    gamma = jnp.asarray(gamma, dtype)
     if landmarks is None:
         K = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s), 0.0)
-        normaliser = Z = None
-
-        def matvec(v):
-            return K @ v
+        beta, b_of_mu = _fista(lambda v: K @ v, z, mask, C, epsilon, n_iter, beta0)
+        f = K @ beta
+        b = _intercept(beta, f - z, mask, C, epsilon, b_of_mu)
+        model = SVRModel(s, beta, b, y_mean, y_scale, gamma)
     else:
         normaliser = nystroem_normaliser(gamma, landmarks)
         Z = jnp.where(mask[:, None], rbf(gamma, s, landmarks) @ normaliser, 0.0)
+        w, b, beta = _admm(Z, z, mask, C, epsilon, n_iter, beta0)
+        f = Z @ w
+        model = SVRModel(s, beta, b, y_mean, y_scale, gamma, landmarks, normaliser, w)
+    resid = jnp.where(mask, z - (f + b), 0.0)
+    viol = jnp.where(beta > -C * (1 - 1e-6), jnp.maximum(0, -resid - epsilon), 0.0) + jnp.where(
+        beta < C * (1 - 1e-6), jnp.maximum(0, resid - epsilon), 0.0
+    )
+    info = SVRInfo(
+        kkt_violation=jnp.max(jnp.where(mask, viol, 0.0)),
+        n_sv=jnp.sum(jnp.abs(beta) > 1e-6 * C).astype(dtype),
+    )
+    return model, info
 
-        def matvec(v):
-            return Z @ (Z.T @ v)
 
+def _admm(Z, z, mask, C, epsilon, n_iter: int, beta0):
+    """The primal in the Nyström feature space by ADMM; returns (w, b, β).
+
+    min ½‖w‖² + C Σ max(0, |u_i| − ε)  s.t.  u = Zw + b − z  (Boyd et al. 2011, §6),
+    with x = (w, b), A = [Z 1]: the x-step solves the (m+1) × (m+1) system
+    (D + ρAᵀA) x = ρAᵀ(z + u − y), factorised once; the u-step is the ε-insensitive
+    loss's proximal map, elementwise. Over-relaxed by ``ADMM_RELAX``. The scaled
+    multiplier gives the dual coefficients, β = −ρy (|β| ≤ C by construction).
+    """
+    dtype = z.dtype
+    m = Z.shape[1]
+    A = jnp.concatenate([Z, mask[:, None].astype(dtype)], axis=1)
+    rho = jnp.asarray(ADMM_RHO, dtype)
+    # b is not regularised; a tiny weight keeps the system definite without samples.
+    D = jnp.diag(jnp.concatenate([jnp.ones(m, dtype), jnp.full((1,), 1e-6, dtype)]))
+    factor = jax.scipy.linalg.cho_factor(D + rho * (A.T @ A))
+    threshold = C / rho
+
+    def step(carry, _):
+        u, yv, _ = carry
+        x = jax.scipy.linalg.cho_solve(factor, rho * (A.T @ (z + u - yv)))
+        Axh = ADMM_RELAX * (A @ x) + (1 - ADMM_RELAX) * (z + u)
+        v = Axh - z + yv
+        a = jnp.abs(v)
+        u = jnp.where(
+            a <= epsilon,
+            v,
+            jnp.where(a <= epsilon + threshold, jnp.sign(v) * epsilon, v - jnp.sign(v) * threshold),
+        )
+        u = jnp.where(mask, u, 0.0)
+        yv = jnp.where(mask, yv + Axh - z - u, 0.0)
+        return (u, yv, x), None
+
+    init = (jnp.zeros_like(z), -beta0 / rho, jnp.zeros(m + 1, dtype))
+    (_, yv, x), _ = jax.lax.scan(step, init, None, length=n_iter)
+    beta = jnp.where(mask, jnp.clip(-rho * yv, -C, C), 0.0)
+    return x[:m], x[m], beta
+
+
+def _fista(matvec, z, mask, C, epsilon, n_iter: int, beta0):
+    """The dual by accelerated proximal gradient; returns β and μ/t of the last prox.
+
+    One product with K per step: Kw for the next step is a combination of the
+    products of the last two iterates.
+    """
+    dtype = z.dtype
     # Lipschitz constant of the smooth part: λ_max(K) by power iteration.
     v = jax.lax.fori_loop(
         0, 30, lambda _, v: matvec(v) / jnp.linalg.norm(matvec(v) + 1e-30), mask.astype(dtype)
     )
     L = jnp.maximum(v @ matvec(v) / jnp.maximum(v @ v, 1e-30), 1e-12) * 1.01
     t = 1.0 / L
-    C = jnp.asarray(C, dtype)
-    epsilon = jnp.asarray(epsilon, dtype)
 
-    def objective(beta):
-        return 0.5 * beta @ matvec(beta) - z @ beta + epsilon * jnp.sum(jnp.abs(beta))
+    def objective(beta, Kbeta):
+        return 0.5 * beta @ Kbeta - z @ beta + epsilon * jnp.sum(jnp.abs(beta))
 
-    beta = jnp.zeros_like(z) if beta0 is None else jnp.where(mask, beta0, 0.0)
-    beta, _ = _prox(beta, 0.0, epsilon, C, mask)  # make the warm start feasible
+    beta, _ = _prox(beta0, 0.0, epsilon, C, mask)  # make the warm start feasible
+    Kbeta = matvec(beta)
 
     def step(carry, _):
-        beta, w, momentum, f_old = carry
-        new, mu = _prox(w - t * (matvec(w) - z), t, epsilon, C, mask)
-        f_new = objective(new)
+        beta, Kbeta, w, Kw, momentum, f_old, _ = carry
+        new, mu = _prox(w - t * (Kw - z), t, epsilon, C, mask)
+        Knew = matvec(new)
+        f_new = objective(new, Knew)
         restart = f_new > f_old  # adaptive restart (O'Donoghue & Candès 2015)
         m_next = jnp.where(restart, 1.0, 0.5 * (1 + jnp.sqrt(1 + 4 * momentum**2)))
-        w_next = jnp.where(restart, new, new + ((momentum - 1) / m_next) * (new - beta))
-        return (new, w_next, m_next, f_new), mu
+        c = (momentum - 1) / m_next
+        w_next = jnp.where(restart, new, new + c * (new - beta))
+        Kw_next = jnp.where(restart, Knew, Knew + c * (Knew - Kbeta))
+        return (new, Knew, w_next, Kw_next, m_next, f_new, mu), None
 
-    init = (beta, beta, jnp.ones((), dtype), objective(beta))
-    (beta, _, _, _), mus = jax.lax.scan(step, init, None, length=n_iter)
+    f0 = objective(beta, Kbeta)
+    init = (beta, Kbeta, beta, Kbeta, jnp.ones((), dtype), f0, jnp.zeros((), dtype))
+    (beta, _, _, _, _, _, mu), _ = jax.lax.scan(step, init, None, length=n_iter)
+    return beta, mu / t
 
-    # Intercept from the KKT conditions: f(s_i) = z_i − ε sign(β_i) on free SVs;
-    # without free SVs, the middle of the interval the bounded ones allow.
-    grad = matvec(beta) - z  # = −(z − Kβ)
+
+def _intercept(beta, grad, mask, C, epsilon, fallback):
+    """b from the KKT conditions (``grad`` = Kβ − z): f(s_i) = z_i − ε sign(β_i) on
+    free SVs; without free SVs, the middle of the interval the bounded ones allow."""
+    dtype = beta.dtype
     free = mask & (jnp.abs(beta) > 1e-8 * C) & (jnp.abs(beta) < C * (1 - 1e-6))
     b_free = jnp.sum(jnp.where(free, -grad - epsilon * jnp.sign(beta), 0.0)) / jnp.maximum(
         jnp.sum(free), 1
@@ -173,19 +254,8 @@ def fit(
     lo = jnp.where(mask, -grad - epsilon, -jnp.inf)
     b_hi = jnp.min(jnp.where(beta > -C * (1 - 1e-6), up, jnp.inf))
     b_lo = jnp.max(jnp.where(beta < C * (1 - 1e-6), lo, -jnp.inf))
-    b_mid = jnp.where(jnp.isfinite(b_hi) & jnp.isfinite(b_lo), 0.5 * (b_hi + b_lo), mus[-1] / t)
-    b = jnp.where(jnp.any(free), b_free, b_mid)
-    resid = jnp.where(mask, z - (matvec(beta) + b), 0.0)
-    viol = jnp.where(beta > -C * (1 - 1e-6), jnp.maximum(0, -resid - epsilon), 0.0) + jnp.where(
-        beta < C * (1 - 1e-6), jnp.maximum(0, resid - epsilon), 0.0
-    )
-    info = SVRInfo(
-        kkt_violation=jnp.max(jnp.where(mask, viol, 0.0)),
-        n_sv=jnp.sum(jnp.abs(beta) > 0).astype(dtype),
-    )
-    gamma = jnp.asarray(gamma, dtype)
-    w = None if Z is None else Z.T @ beta
-    return SVRModel(s, beta, b, y_mean, y_scale, gamma, landmarks, normaliser, w), info
+    b_mid = jnp.where(jnp.isfinite(b_hi) & jnp.isfinite(b_lo), 0.5 * (b_hi + b_lo), fallback)
+    return jnp.where(jnp.any(free), b_free, b_mid)
 
 
 def predict(model: SVRModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
@@ -203,6 +273,15 @@ def nystroem_normaliser(gamma, landmarks: Float[Array, "m M"]) -> Float[Array, "
     keep = evals > 1e-7 * jnp.max(evals)
     inv_sqrt = jnp.where(keep, 1.0 / jnp.sqrt(jnp.where(keep, evals, 1.0)), 0.0)
     return (evecs * inv_sqrt) @ evecs.T
+
+
+def default_landmarks(n_context_dims: int) -> int:
+    """16 landmarks on 1-D contexts, 8 per axis on more (docs/decisions.md).
+
+    Measured against sklearn (2000 points, ADMM 50 steps): in 1-D, 16 landmarks fit
+    as closely as 100 for γ = 3.3 … 30; in 2-D, 64 (8 per axis) are needed at γ = 10.
+    """
+    return 16 if n_context_dims == 1 else 8**n_context_dims
 
 
 def grid_landmarks(n_landmarks: int, n_context_dims: int, dtype=None) -> Float[Array, "m M"]:

@@ -8,6 +8,7 @@ from scipy import stats
 from sklearn.svm import SVR
 
 from jcps import acreps, svr
+from jcps.kernels import rbf
 
 
 @pytest.mark.parametrize(
@@ -29,25 +30,56 @@ def test_matches_sklearn(n, M, gamma, n_landmarks):
     test = rng.uniform(size=(200, M))
     expected = ref.predict(test) * y.std() + y.mean()
     landmarks = svr.grid_landmarks(n_landmarks, M) if n_landmarks else None
+    # The runner's default (ADMM, 50 steps) with landmarks; FISTA needs thousands.
+    n_iter = 50 if n_landmarks else 2000
     model, info = jax.jit(svr.fit, static_argnames="n_iter")(
-        jnp.asarray(s), jnp.asarray(y), jnp.ones(n, bool), gamma, n_iter=2000, landmarks=landmarks
+        jnp.asarray(s), jnp.asarray(y), jnp.ones(n, bool), gamma, n_iter=n_iter, landmarks=landmarks
     )
     got = np.asarray(svr.predict(model, jnp.asarray(test)))
-    # Proximal gradient converges sublinearly on RBF Gram matrices: 2000 iterations
-    # give predictions within 2 % of the targets' spread (sklearn's tube is 10 %),
-    # with the exact kernel and with a Nyström grid of landmarks alike.
+    # Within 2 % of the targets' spread (sklearn's tube is 10 %): FISTA after 2000
+    # steps on the exact kernel, ADMM after 50 on a Nyström grid of landmarks.
     assert np.abs(got - expected).max() < 0.02 * y.std()
     assert float(info.kkt_violation) < 0.05
 
 
-def test_degenerate_targets_are_finite():
+def test_admm_dual_is_feasible_and_consistent():
+    """β from the ADMM multiplier is a feasible dual point, and w = Zᵀβ at the optimum."""
+    rng = np.random.default_rng(3)
+    s = rng.uniform(size=(800, 2))
+    y = np.cos(4 * s[:, 0]) * s[:, 1] + 0.2 * rng.normal(size=800)
+    mask = jnp.asarray(rng.uniform(size=800) < 0.8)
+    model, info = svr.fit(
+        jnp.asarray(s), jnp.asarray(y), mask, 5.0, n_iter=400, landmarks=svr.grid_landmarks(64, 2)
+    )
+    beta = np.asarray(model.beta)
+    assert np.all(np.abs(beta) <= 1.0 + 1e-6) and np.all(beta[~np.asarray(mask)] == 0)
+    assert abs(beta.sum()) < 1e-2 * np.abs(beta).sum()
+    Z = np.where(
+        np.asarray(mask)[:, None],
+        np.asarray(rbf(5.0, jnp.asarray(s), model.landmarks) @ model.normaliser),
+        0.0,
+    )
+    np.testing.assert_allclose(Z.T @ beta, np.asarray(model.w), atol=2e-2 * np.abs(model.w).max())
+    assert float(info.kkt_violation) < 0.05
+
+
+@pytest.mark.parametrize("n_landmarks", [0, 16])
+def test_degenerate_targets_are_finite(n_landmarks):
     s = jnp.linspace(0, 1, 30)[:, None]
+    lm = svr.grid_landmarks(n_landmarks, 1) if n_landmarks else None
     for y in (jnp.full(30, 5.0), jnp.full(30, -1e6), jnp.zeros(30)):
-        model, _ = svr.fit(s, y, jnp.ones(30, bool), 3.0, n_iter=50)
+        model, _ = svr.fit(s, y, jnp.ones(30, bool), 3.0, n_iter=50, landmarks=lm)
         np.testing.assert_allclose(np.asarray(svr.predict(model, s)), np.asarray(y), atol=1e-6)
-    one = jnp.arange(30) == 3
-    model, _ = svr.fit(s, jnp.arange(30.0), one, 3.0, n_iter=50)
-    assert np.all(np.isfinite(np.asarray(svr.predict(model, s))))
+    for one in (jnp.arange(30) == 3, jnp.zeros(30, bool)):  # one sample, none
+        model, _ = svr.fit(s, jnp.arange(30.0), one, 3.0, n_iter=50, landmarks=lm)
+        assert np.all(np.isfinite(np.asarray(svr.predict(model, s))))
+    # Duplicate contexts and rewards of 1e6 or 1e-6 in scale: the fit scales with them.
+    dup = jnp.repeat(jnp.linspace(0, 1, 10), 3)[:, None]
+    for scale in (1e6, 1e-6):
+        y = scale * jnp.sin(4 * dup[:, 0])
+        model, _ = svr.fit(dup, y, jnp.ones(30, bool), 3.0, n_iter=200, landmarks=lm)
+        err = np.abs(np.asarray(svr.predict(model, dup)) - np.asarray(y)).max()
+        assert np.isfinite(err) and err < 0.3 * scale
 
 
 def test_softmax_selection_probabilities_and_no_repeats():
