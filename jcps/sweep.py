@@ -58,7 +58,12 @@ def _versions() -> dict[str, str]:
 
 def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
     """What determines one configuration's arrays (not the profile's name)."""
+    from jcps import runner
+
     payload = exp.resolved() | {"method": method, "update_every": update_every}
+    extra = runner.numerics(exp.static(method, update_every))
+    if extra:  # only where it matters, so that earlier C-REPS results stay valid
+        payload["numerics"] = extra
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")

@@ -50,6 +50,16 @@ def test_profile_and_overrides(tiny):
     assert config.load(tiny, n_runs=7).n_runs == 7
 
 
+def test_a_solver_change_invalidates_only_the_configurations_that_use_it(monkeypatch):
+    from jcps import runner
+
+    exp = config.load(config.Path(__file__).parent.parent / "experiments" / "arm.toml")
+    before = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
+    monkeypatch.setitem(runner.NUMERICS, "svr", runner.NUMERICS["svr"] + 1)
+    after = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
+    assert before["creps"] == after["creps"] and before["acreps"] != after["acreps"]
+
+
 @pytest.mark.parametrize(
     ("edit", "match"),
     [
