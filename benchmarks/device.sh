@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # One call of the device tool: paper-scale sweeps on a GPU, results under results/paper.
-# Usage (on the GPU machine, repository root): bash benchmarks/device.sh SECONDS EXP...
+# Usage (on the GPU machine, repository root): bash benchmarks/device.sh SECONDS ITEM...
+# An ITEM is an experiment name (experiments/NAME.toml, results in results/paper/NAME),
+# "bench" (python -m benchmarks.run -> results/bench/gpu.json) or "scaling"
+# (python -m benchmarks.scaling -> results/bench/scaling_gpu.*).
 # Wheels for packages the machine lacks (mujoco, mujoco-mjx and their pure-Python
 # needs) travel in .whl/. Finished configurations are skipped (--resume), so the
 # same command continues on a fresh machine from the results that travel back.
@@ -21,10 +24,14 @@ else
 fi
 nvidia-smi -L
 start=$(date +%s)
-for exp in "$@"; do
+for item in "$@"; do
   left=$((budget - ($(date +%s) - start)))
   [ "$left" -lt 20 ] && break
-  echo "== $exp: $left s left"
-  timeout "$left" python3 -m jcps.sweep "experiments/$exp.toml" --profile paper \
-    --out "results/paper/$exp" --resume 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40
+  echo "== $item: $left s left"
+  case "$item" in
+    bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json 2>&1 | tail -40 ;;
+    scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu 2>&1 | tail -20 ;;
+    *) timeout "$left" python3 -m jcps.sweep "experiments/$item.toml" --profile paper \
+      --out "results/paper/$item" --resume 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
+  esac
 done

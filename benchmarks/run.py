@@ -109,6 +109,59 @@ def bench_arm(n_throws: int = 256) -> dict:
     )
 
 
+def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: int = 50) -> dict:
+    """One PUBSVE update (64 carried + 200 new samples, ``n_sweeps`` SOR sweeps) and one
+    SVR fit (``n_svr`` points, 1-D, default landmarks, ``n_iter`` ADMM steps), each
+    vmapped over ``n_runs`` runs, with the bytes each must move at least."""
+    import jax.numpy as jnp
+
+    from jcps import pubsve, svr
+
+    key = jax.random.key(0)
+    s = jax.random.uniform(key, (n_runs, n_svr, 1))
+    y = jnp.sin(6 * s[..., 0]) - 0.3 * jax.random.exponential(key, (n_runs, n_svr))
+    mask = jnp.ones((n_runs, n_svr), bool)
+    landmarks = svr.grid_landmarks(svr.default_landmarks(1), 1)
+    m = landmarks.shape[0]
+
+    def fit_svr(s, y, mask):
+        return svr.fit(s, y, mask, 3.3, 1.0, 0.1, n_iter, None, landmarks)[0].w
+
+    cap, k = 64, 200
+    carried = jax.vmap(lambda s, r: pubsve.fit(s, r, jnp.ones(cap, bool), 100.0, 3.3)[0])(
+        s[:, :cap], y[:, :cap]
+    )
+
+    def fit_pubsve(up, s_new, r_new):
+        model, info = pubsve.incremental_fit(
+            up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps
+        )
+        return model.lam, info.sweeps
+
+    out = {}
+    for name, fn, args in (
+        ("svr", fit_svr, (s, y, mask)),
+        ("pubsve", fit_pubsve, (carried, s[:, cap : cap + k], y[:, cap : cap + k])),
+    ):
+        compiled = jax.jit(jax.vmap(fn)).lower(*args).compile()
+        jax.block_until_ready(compiled(*args))
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(*args))
+            times.append(time.perf_counter() - t0)
+        out[name] = {"seconds": min(times)}
+    # The floors: bytes that must cross the memory bus at least once per dependent step.
+    # SVR: every ADMM step reads the n x (m+1) matrix [Z 1] twice (x- and y-products).
+    out["svr"]["min_bytes"] = n_runs * n_iter * 2 * n_svr * (m + 1) * 4
+    # PUBSVE: every coordinate step reads row i of Q (n floats) and λ, Qλ; sequential.
+    n = cap + k
+    out["pubsve"]["min_bytes"] = n_runs * n_sweeps * n * 3 * n * 4
+    out["pubsve"]["dependent_steps"] = n_sweeps * n
+    out.update(runs=n_runs, svr_points=n_svr, svr_iters=n_iter, pubsve_samples=n)
+    return out
+
+
 def bench_ask_tell(n_updates: int = 5, update_every: int = 200) -> dict:
     """Overhead of the ask/tell learner: round trips between updates and the update."""
     from jcps import Learner
@@ -216,6 +269,21 @@ def main(argv: list[str] | None = None) -> int:
         f"\narm throw (140 ms, 70 physics steps), {a['n_throws']} throws: MJX vmapped "
         f"{a['mjx_throws_per_s']:,.0f}/s, C MuJoCo (mujoco.rollout, all cores) "
         f"{a['c_throws_per_s']:,.0f}/s, MJX/C {a['ratio']:.2f}x"
+    )
+    runs = 750 if device.platform == "gpu" else 50
+    k = rows["kernels"] = bench_kernels(runs)
+    print(f"\nkernels vmapped over {runs} runs:")
+    for name in ("svr", "pubsve"):
+        row = k[name]
+        rate = row["min_bytes"] / row["seconds"] / 1e9
+        print(
+            f"{name:7} {1e3 * row['seconds']:9.1f} ms   at least {row['min_bytes'] / 1e9:6.2f} GB "
+            f"moved: {rate:7.1f} GB/s effective"
+        )
+    print(
+        f"        (SVR {k['svr_points']} points, {k['svr_iters']} ADMM steps; PUBSVE "
+        f"{k['pubsve_samples']} samples, 50 sweeps = {k['pubsve']['dependent_steps']:,} "
+        "dependent coordinate steps)"
     )
     rows["ask_tell"] = bench_ask_tell()
     a = rows["ask_tell"]

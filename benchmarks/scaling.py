@@ -1,0 +1,188 @@
+"""How aC-REPS's cost grows with the work: ``python -m benchmarks.scaling``.
+
+Two measurements on the contextual Rastrigin (aC-REPS, update every 200, N_upd = 200,
+float32), written as JSON and drawn as one figure:
+
+- **batch**: time per episode against the number of runs vmapped in one jitted run
+  (one compilation per batch size; the first call is a warm-up, the best of the next
+  two counts). Flat once the device is full.
+- **history**: the time of one update against the number of episodes in the history,
+  for a fixed batch of runs. The steps of the batched engine (``runner.make_core``)
+  are jitted once and called update by update from Python, so each update is timed
+  on its own; the history buffer has the run's full length from the start, and the
+  SVR subsample (≤ 5000 rows) and the PUBSVE buffer (64 support vectors) cap what
+  grows. Peak device memory is read after each update where the device reports it.
+
+The machine is noisy: compare numbers from one call only, and name the card.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jcps import envs, runner
+from jcps.features import FeatureSpec
+
+UPDATE_EVERY = 200
+
+
+def _static(n_episodes: int) -> runner.Static:
+    return runner.Static(
+        FeatureSpec("quadratic", 1),
+        n_updates=runner.n_updates_for(n_episodes, UPDATE_EVERY),
+        update_every=UPDATE_EVERY,
+        method="acreps",
+    )
+
+
+def _peak_bytes() -> int | None:
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def batch_scaling(sizes: list[int], n_episodes: int) -> list[dict]:
+    """Seconds per episode of whole jitted runs, by the number of runs in the batch."""
+    env = envs.make("rastrigin")
+    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
+    run = jax.jit(jax.vmap(runner.make_run(_static(n_episodes), env), in_axes=(None, 0)))
+    rows = []
+    for n_runs in sizes:
+        keys = jax.random.split(jax.random.key(0), n_runs)
+        t0 = time.perf_counter()
+        compiled = run.lower(hyper, keys).compile()
+        t_compile = time.perf_counter() - t0
+        jax.block_until_ready(compiled(hyper, keys))
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(hyper, keys))
+            times.append(time.perf_counter() - t0)
+        dt = min(times)
+        rows.append(
+            dict(
+                runs=n_runs,
+                episodes=n_runs * n_episodes,
+                seconds=dt,
+                compile_s=t_compile,
+                us_per_episode=1e6 * dt / (n_runs * n_episodes),
+                peak_bytes=_peak_bytes(),
+            )
+        )
+        print(
+            f"batch {n_runs:5d} runs: {rows[-1]['us_per_episode']:8.3f} µs/episode, "
+            f"{dt:7.2f} s, compile {t_compile:5.1f} s",
+            flush=True,
+        )
+    return rows
+
+
+def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
+    """Seconds of each update of ``n_runs`` vmapped runs as the history grows."""
+    env = envs.make("rastrigin")
+    static = _static(n_episodes)
+    core = runner.make_core(static, env)
+    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
+
+    def one_update(state, key_update):
+        u, theta, key_select = core.sample_batch(hyper, state, key_update)
+        s = env.context_low + u * (env.context_high - env.context_low)
+        r = jax.vmap(env.reward_fn)(s, theta)
+        state, metrics = core.learn(hyper, state, u, theta, r, state.bandit, key_select)
+        return state, metrics["mean_reward"]
+
+    init = jax.jit(jax.vmap(lambda k: core.init(hyper, k)))
+    state, update_keys = init(jax.random.split(jax.random.key(0), n_runs))
+    step = jax.jit(jax.vmap(one_update), donate_argnums=0)
+    t0 = time.perf_counter()
+    compiled = step.lower(state, update_keys[:, 0]).compile()
+    t_compile = time.perf_counter() - t0
+    rows = []
+    for i in range(static.n_updates):
+        t0 = time.perf_counter()
+        state, reward = compiled(state, update_keys[:, i])
+        jax.block_until_ready(reward)
+        dt = time.perf_counter() - t0
+        rows.append(
+            dict(
+                update=i + 1,
+                history=(i + 1) * UPDATE_EVERY,
+                seconds=dt,
+                us_per_episode=1e6 * dt / (n_runs * UPDATE_EVERY),
+                peak_bytes=_peak_bytes(),
+            )
+        )
+    first = rows[0]["seconds"]
+    print(
+        f"history ({n_runs} runs): compile {t_compile:.1f} s; update 1 {1e3 * first:.1f} ms, "
+        f"median {1e3 * np.median([r['seconds'] for r in rows[1:]]):.1f} ms, "
+        f"last {1e3 * rows[-1]['seconds']:.1f} ms",
+        flush=True,
+    )
+    return rows
+
+
+def draw(data: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    batch = data["batch"]
+    a.loglog([r["runs"] for r in batch], [r["us_per_episode"] for r in batch], "o-")
+    a.set_xlabel("runs in the batch")
+    a.set_ylabel("µs per episode")
+    a.set_title(f"whole runs of {data['n_episodes']} episodes")
+    hist = data["history"]
+    b.plot([r["history"] for r in hist][1:], [r["us_per_episode"] for r in hist][1:], ".-")
+    b.set_xlabel("episodes in the history")
+    b.set_ylabel("µs per episode of the update")
+    b.set_title(f"update by update, {data['history_runs']} runs")
+    b.set_ylim(bottom=0)
+    if all(r["peak_bytes"] for r in hist):
+        c = b.twinx()
+        c.plot([r["history"] for r in hist], [r["peak_bytes"] / 2**30 for r in hist], "C1:")
+        c.set_ylabel("peak device memory (GiB, dotted)", color="C1")
+        c.set_ylim(bottom=0)
+    fig.suptitle(f"aC-REPS on the contextual Rastrigin, {data['device']}", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    fig.savefig(path.with_suffix(".pdf"))
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.scaling", description=__doc__)
+    parser.add_argument("--runs", type=int, nargs="+", default=[1, 10, 50, 250, 750, 1500])
+    parser.add_argument("--episodes", type=int, default=2000, help="episodes a run (batch)")
+    parser.add_argument("--history-runs", type=int, default=250)
+    parser.add_argument("--history-episodes", type=int, default=10000)
+    parser.add_argument("--out", default="results/bench/scaling", help="path stem")
+    args = parser.parse_args(argv)
+    device = jax.devices()[0]
+    name = f"{device.platform} ({device.device_kind})"
+    print(f"device: {name}", flush=True)
+    with jax.default_matmul_precision("highest"):
+        data = dict(
+            device=name,
+            n_episodes=args.episodes,
+            history_runs=args.history_runs,
+            batch=batch_scaling(args.runs, args.episodes),
+            history=history_scaling(args.history_runs, args.history_episodes),
+        )
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(data, indent=2))
+    draw(data, out.with_suffix(".png"))
+    print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""The paper-scale cost table: ``python -m benchmarks.table [RESULTS] [BENCH_JSON]``.
+
+Reads what the sweeps recorded (each configuration's compile and run time, episodes
+per second and device, in ``RESULTS/*/manifest.json``) and the reference rates that
+``python -m benchmarks.run`` measured on the same machine (``BENCH_JSON``: the NumPy /
+scikit-learn loop of C-REPS and aC-REPS on the contextual Rastrigin, one run, and C
+MuJoCo's ``mujoco.rollout`` on all CPU cores for the arm's throws). Writes a Markdown
+table next to ``BENCH_JSON`` and prints it.
+
+The reference columns are estimates for the same work: the reference loop's episodes
+per second on the Rastrigin stand for C-REPS / aC-REPS on every benchmark (the update,
+not the reward, is what costs there), and for the arm the C simulator's throws per
+second bound the reference from above (it leaves out the learning).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def rows(results: Path, bench: dict) -> list[dict]:
+    out = []
+    for manifest_path in sorted(results.glob("*/manifest.json")):
+        manifest = json.loads(manifest_path.read_text())
+        exp = manifest["config"]["name"]
+        for name, c in sorted(manifest["configurations"].items()):
+            method = c["method"].split("+")[0]
+            ref = bench[method]["reference"]["episodes_per_s"]
+            if manifest["config"]["env"] == "arm":
+                ref = min(ref, bench["arm"]["c_throws_per_s"])
+            episodes = c["episodes_per_s"] * c["run_time_s"]
+            out.append(
+                dict(
+                    experiment=exp,
+                    configuration=name.removesuffix(".npz"),
+                    device=c.get("device", manifest["device"]["kind"]),
+                    runs=c["n_runs_total"],
+                    episodes=episodes,
+                    compile_s=c["compile_time_s"],
+                    run_s=c["run_time_s"],
+                    episodes_per_s=c["episodes_per_s"],
+                    reference_episodes_per_s=ref,
+                    reference_s=episodes / ref,
+                )
+            )
+    return out
+
+
+def markdown(table: list[dict], bench: dict) -> str:
+    lines = [
+        "| experiment | configuration | device | runs | episodes | compile s | run s "
+        "| episodes/s | reference episodes/s | speed-up | reference would take |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in table:
+        lines.append(
+            f"| {r['experiment']} | {r['configuration']} | {r['device']} | {r['runs']} "
+            f"| {r['episodes']:,.0f} | {r['compile_s']:.1f} | {r['run_s']:.1f} "
+            f"| {r['episodes_per_s']:,.0f} | {r['reference_episodes_per_s']:,.0f} "
+            f"| {r['episodes_per_s'] / r['reference_episodes_per_s']:,.0f}x "
+            f"| {r['reference_s'] / 3600:,.1f} h |"
+        )
+    by_exp: dict[str, list[dict]] = {}
+    for r in table:
+        by_exp.setdefault(r["experiment"], []).append(r)
+    lines += [
+        "",
+        "| experiment | configurations | compile s | run s | total s |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    total = 0.0
+    for exp, rs in by_exp.items():
+        c, t = sum(r["compile_s"] for r in rs), sum(r["run_s"] for r in rs)
+        total += c + t
+        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {t:.0f} | {c + t:.0f} |")
+    lines.append(f"| **all** | {len(table)} | | | **{total:.0f}** |")
+    lines += [
+        "",
+        f"Reference rates measured by `python -m benchmarks.run` on {bench['device']}'s host: "
+        f"C-REPS {bench['creps']['reference']['episodes_per_s']:,.0f} episodes/s, "
+        f"aC-REPS {bench['acreps']['reference']['episodes_per_s']:,.0f} episodes/s "
+        f"(NumPy/SciPy/scikit-learn, one run), C MuJoCo {bench['arm']['c_throws_per_s']:,.0f} "
+        f"throws/s (`mujoco.rollout`, all cores); MJX {bench['arm']['mjx_throws_per_s']:,.0f} "
+        f"throws/s ({bench['arm']['ratio']:.1f}x).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    results = Path(argv[0] if argv else "results/paper")
+    bench_path = Path(argv[1] if len(argv) > 1 else "results/bench/gpu.json")
+    bench = json.loads(bench_path.read_text())
+    text = markdown(rows(results, bench), bench)
+    out = bench_path.with_name("paper_table.md")
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
