@@ -168,16 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     device = jax.devices()[0]
     name = f"{device.platform} ({device.device_kind})"
     print(f"device: {name}", flush=True)
-    with jax.default_matmul_precision("highest"):
-        data = dict(
-            device=name,
-            n_episodes=args.episodes,
-            history_runs=args.history_runs,
-            batch=batch_scaling(args.runs, args.episodes),
-            history=history_scaling(args.history_runs, args.history_episodes),
-        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    data = dict(device=name, n_episodes=args.episodes, history_runs=args.history_runs)
+    with jax.default_matmul_precision("highest"):
+        data["batch"] = batch_scaling(args.runs, args.episodes)
+        out.with_suffix(".json").write_text(json.dumps(data, indent=2))  # kept if cut off
+        data["history"] = history_scaling(args.history_runs, args.history_episodes)
     out.with_suffix(".json").write_text(json.dumps(data, indent=2))
     draw(data, out.with_suffix(".png"))
     print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.png')}")

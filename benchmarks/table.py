@@ -1,16 +1,18 @@
-"""The paper-scale cost table: ``python -m benchmarks.table [RESULTS] [BENCH_JSON]``.
+"""The paper-scale cost table: ``python -m benchmarks.table [RESULTS] [GPU_JSON] [CPU_JSON]``.
 
 Reads what the sweeps recorded (each configuration's compile and run time, episodes
 per second and device, in ``RESULTS/*/manifest.json``) and the reference rates that
-``python -m benchmarks.run`` measured on the same machine (``BENCH_JSON``: the NumPy /
-scikit-learn loop of C-REPS and aC-REPS on the contextual Rastrigin, one run, and C
-MuJoCo's ``mujoco.rollout`` on all CPU cores for the arm's throws). Writes a Markdown
-table next to ``BENCH_JSON`` and prints it.
+``python -m benchmarks.run`` measured on the machine that ran the configuration
+(``GPU_JSON`` for GPU rows, ``CPU_JSON`` for CPU rows: the NumPy / scikit-learn loop
+of C-REPS and aC-REPS on the contextual Rastrigin, one run, updating every 200
+episodes, and C MuJoCo's ``mujoco.rollout`` on all CPU cores for the arm's throws).
+Writes a Markdown table next to ``GPU_JSON`` and prints it.
 
-The reference columns are estimates for the same work: the reference loop's episodes
-per second on the Rastrigin stand for C-REPS / aC-REPS on every benchmark (the update,
-not the reward, is what costs there), and for the arm the C simulator's throws per
-second bound the reference from above (it leaves out the learning).
+The reference columns are estimates for the same work, not measurements of it: the
+reference loop's episodes per second stand for C-REPS / aC-REPS on every benchmark
+(the update, not the reward, is what costs there), scaled by update_every / 200 since
+a configuration that updates more often does more updates per episode; for the arm
+the C simulator's throws per second bound the reference from above.
 """
 
 from __future__ import annotations
@@ -20,14 +22,16 @@ import sys
 from pathlib import Path
 
 
-def rows(results: Path, bench: dict) -> list[dict]:
+def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
     out = []
     for manifest_path in sorted(results.glob("*/manifest.json")):
         manifest = json.loads(manifest_path.read_text())
         exp = manifest["config"]["name"]
         for name, c in sorted(manifest["configurations"].items()):
             method = c["method"].split("+")[0]
-            ref = bench[method]["reference"]["episodes_per_s"]
+            device = c.get("device", manifest["device"]["kind"])
+            bench = benches["cpu" if device == "cpu" else "gpu"]
+            ref = bench[method]["reference"]["episodes_per_s"] * c["update_every"] / 200
             if manifest["config"]["env"] == "arm":
                 ref = min(ref, bench["arm"]["c_throws_per_s"])
             episodes = c["episodes_per_s"] * c["run_time_s"]
@@ -35,7 +39,7 @@ def rows(results: Path, bench: dict) -> list[dict]:
                 dict(
                     experiment=exp,
                     configuration=name.removesuffix(".npz"),
-                    device=c.get("device", manifest["device"]["kind"]),
+                    device=device,
                     runs=c["n_runs_total"],
                     episodes=episodes,
                     compile_s=c["compile_time_s"],
@@ -48,7 +52,7 @@ def rows(results: Path, bench: dict) -> list[dict]:
     return out
 
 
-def markdown(table: list[dict], bench: dict) -> str:
+def markdown(table: list[dict], benches: dict[str, dict]) -> str:
     lines = [
         "| experiment | configuration | device | runs | episodes | compile s | run s "
         "| episodes/s | reference episodes/s | speed-up | reference would take |",
@@ -76,15 +80,17 @@ def markdown(table: list[dict], bench: dict) -> str:
         total += c + t
         lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {t:.0f} | {c + t:.0f} |")
     lines.append(f"| **all** | {len(table)} | | | **{total:.0f}** |")
-    lines += [
-        "",
-        f"Reference rates measured by `python -m benchmarks.run` on {bench['device']}'s host: "
-        f"C-REPS {bench['creps']['reference']['episodes_per_s']:,.0f} episodes/s, "
-        f"aC-REPS {bench['acreps']['reference']['episodes_per_s']:,.0f} episodes/s "
-        f"(NumPy/SciPy/scikit-learn, one run), C MuJoCo {bench['arm']['c_throws_per_s']:,.0f} "
-        f"throws/s (`mujoco.rollout`, all cores); MJX {bench['arm']['mjx_throws_per_s']:,.0f} "
-        f"throws/s ({bench['arm']['ratio']:.1f}x).",
-    ]
+    for platform, bench in benches.items():
+        lines += [
+            "",
+            f"Reference rates ({platform} rows), measured by `python -m benchmarks.run` on "
+            f"the host of {bench['device']}: C-REPS "
+            f"{bench['creps']['reference']['episodes_per_s']:,.0f} episodes/s, aC-REPS "
+            f"{bench['acreps']['reference']['episodes_per_s']:,.0f} episodes/s (NumPy/SciPy/"
+            f"scikit-learn, one run, update every 200), C MuJoCo "
+            f"{bench['arm']['c_throws_per_s']:,.0f} throws/s (`mujoco.rollout`, all cores); "
+            f"MJX {bench['arm']['mjx_throws_per_s']:,.0f} throws/s ({bench['arm']['ratio']:.2f}x).",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -92,8 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     results = Path(argv[0] if argv else "results/paper")
     bench_path = Path(argv[1] if len(argv) > 1 else "results/bench/gpu.json")
-    bench = json.loads(bench_path.read_text())
-    text = markdown(rows(results, bench), bench)
+    cpu_path = Path(argv[2] if len(argv) > 2 else "results/bench/cpu.json")
+    benches = {"gpu": json.loads(bench_path.read_text())}
+    if cpu_path.exists():
+        benches["cpu"] = json.loads(cpu_path.read_text())
+    text = markdown(rows(results, benches), benches)
     out = bench_path.with_name("paper_table.md")
     out.write_text(text)
     print(text)
