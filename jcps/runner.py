@@ -212,7 +212,7 @@ class Parts(NamedTuple):
     """A run's steps, closed over one run's hyperparameters and feature parameters."""
 
     init_state: Callable
-    update: Callable
+    step: Callable
     learn: Callable
     sample_batch: Callable
     choose: Callable
@@ -267,11 +267,14 @@ def make_core(static: Static, env: Env) -> Core:
             mean0=c(env.initial_mean),
         )
 
-    def context_errors(pol, fparams, k):
+    def test_actions(pol, fparams, k):
+        """The policy's mean action on every test context."""
         s_norm = (k["test_s"] - k["c_lo"]) / (k["c_hi"] - k["c_lo"])
         phi = jax.vmap(lambda s: features.apply(spec, fparams, s))(s_norm)
-        a = jax.vmap(lambda p: policy.mean(pol, p, k["a_lo"], k["a_hi"]))(phi)
-        r = jax.vmap(env.reward_fn)(k["test_s"], a)
+        return jax.vmap(lambda p: policy.mean(pol, p, k["a_lo"], k["a_hi"]))(phi)
+
+    def context_errors(pol, fparams, k):
+        r = jax.vmap(env.reward_fn)(k["test_s"], test_actions(pol, fparams, k))
         return k["test_v"] - r
 
     def test_error(pol, fparams, k):
@@ -486,18 +489,32 @@ def make_core(static: Static, env: Env) -> Core:
             )
             return RunState(pol, history, fparams, models0, bandit0)
 
-        def update(state: RunState, key_update):
+        def step(state: RunState, key_update, apply):
+            """The episodes under the current policy, its test errors, and the update
+            (kept only where ``apply``: the run's last step only evaluates).
+
+            With uniform contexts the batch and the test grid go through one
+            vectorised call of the reward: a simulator (the arm's MJX rollout) is
+            then traced and compiled once per run, not once per call site.
+            """
             key_episodes, key_select = jax.random.split(key_update)
-            # The episodes under the fixed policy.
-            run_episodes = batch_episodes if selection == "uniform" else sequential_episodes
-            u, theta, r, bandit_state = run_episodes(state, key_episodes)
-            state, metrics = learn(state, u, theta, r, bandit_state, key_select)
-            metrics["test_error"] = test_error(state.policy, fparams, k)
-            return state, metrics
+            if selection == "uniform":
+                u, theta = sample_batch(state, key_episodes)
+                s_all = jnp.concatenate([raw(u), k["test_s"]])
+                a_all = jnp.concatenate([theta, test_actions(state.policy, fparams, k)])
+                r_all = jax.vmap(env.reward_fn)(s_all, a_all)
+                r, errors = r_all[:ue], k["test_v"] - r_all[ue:]
+                bandit_state = state.bandit
+            else:
+                u, theta, r, bandit_state = sequential_episodes(state, key_episodes)
+                errors = context_errors(state.policy, fparams, k)
+            learned, metrics = learn(state, u, theta, r, bandit_state, key_select)
+            state = jax.tree.map(lambda a, b: jnp.where(apply, a, b), learned, state)
+            return state, metrics, errors
 
         return Parts(
             init_state=init_state,
-            update=update,
+            step=step,
             learn=learn,
             sample_batch=sample_batch,
             choose=choose,
@@ -534,10 +551,23 @@ def make_core(static: Static, env: Env) -> Core:
     def _run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
         state0, update_keys = init(hyper, key)
         parts = parts_of(hyper, state0)
-        err0 = parts.test_error(state0.policy)
-        state, m = jax.lax.scan(parts.update, state0, update_keys)
-        m["test_error"] = jnp.concatenate([err0[None], m["test_error"]])
-        m["final_context_errors"] = parts.context_errors(state.policy)
+
+        # n_updates + 1 steps: step i tests policy i; the last step only tests (its
+        # update is discarded), so the test grid needs no call site outside the scan.
+        def body(carry, xs):
+            state, _ = carry
+            state, metrics, errors = parts.step(state, *xs)
+            return (state, errors), (metrics, jnp.mean(errors))
+
+        n = static.n_updates
+        keys = jnp.concatenate([update_keys, update_keys[-1:]])
+        apply = jnp.arange(n + 1) < n
+        errors0 = jnp.zeros(env.test_contexts.shape[0], jnp.result_type(float))
+        # The last step's metrics are dropped; its context errors are the run's final ones.
+        (state, errors), (m, test_error) = jax.lax.scan(body, (state0, errors0), (keys, apply))
+        m = {name: v[:n] for name, v in m.items()}
+        m["test_error"] = test_error
+        m["final_context_errors"] = errors
         return state, Metrics(**m)
 
     def sample_batch(hyper, state, key_update):

@@ -37,6 +37,21 @@ def test_vmap_equals_loop(static):
         assert np.asarray(single.dual_residual).max() < 1e-6
 
 
+def test_test_errors_belong_to_each_policy():
+    """Entry 0 is the initial policy's error, the last the final policy's; the final
+    context errors are the last policy's, and there is one entry of every other
+    metric per update (the run's last step only evaluates)."""
+    state, m = jax.jit(runner.make_run(SMALL, ENV))(runner.Hyper(epsilon=1.0), jax.random.key(4))
+    te = np.asarray(m.test_error)
+    assert te.shape == (SMALL.n_updates + 1,) and np.asarray(m.kl).shape == (SMALL.n_updates,)
+    s = jnp.asarray(ENV.test_contexts)
+    mean0 = jnp.broadcast_to(jnp.asarray(ENV.initial_mean), (s.shape[0], ENV.n_action_dims))
+    err0 = np.mean(np.asarray(ENV.test_optimum) - np.asarray(jax.vmap(ENV.reward_fn)(s, mean0)))
+    np.testing.assert_allclose(te[0], err0, rtol=1e-6)
+    np.testing.assert_allclose(te[-1], np.asarray(m.final_context_errors).mean(), rtol=1e-6)
+    assert np.isfinite(np.asarray(state.policy.W)).all()
+
+
 def test_compiles_once_for_new_hyperparameters():
     run = jax.jit(runner.make_run(SMALL, ENV))
     for eps in (0.3, 0.7, 1.9):
