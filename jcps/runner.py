@@ -1,9 +1,11 @@
 """One learning run as one pure function: ``make_run(static, env) -> run(hyper, key)``.
 
 A run is a ``lax.scan`` over policy updates. Between two updates the policy is
-fixed, so the ``update_every`` episodes are sampled and evaluated as one batch;
-then the training set is chosen (C-REPS: the last N_upd samples, SPEC §2), the
-dual is solved and the policy refitted. Sweeps vmap ``run`` over seeds and over
+fixed, so the ``update_every`` episodes are sampled and evaluated as one batch,
+together with the policy's test grid (one call of the reward per run, so a
+simulator is compiled once); then the training set is chosen (C-REPS: the last
+N_upd samples, SPEC §2), the dual is solved and the policy refitted. A last scan
+step only tests the final policy. Sweeps vmap ``run`` over seeds and over
 the traced hyperparameters (purejaxrl's pattern).
 
 Example:
