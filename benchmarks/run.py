@@ -154,7 +154,7 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
     # The floors: bytes that must cross the memory bus at least once per dependent step.
     # SVR: every ADMM step reads the n x (m+1) matrix [Z 1] twice (x- and y-products).
     out["svr"]["min_bytes"] = n_runs * n_iter * 2 * n_svr * (m + 1) * 4
-    # PUBSVE: every coordinate step reads row i of Q (n floats) and λ, Qλ; sequential.
+    # PUBSVE: every coordinate step reads row i of Q and reads and writes Qλ (3n floats).
     n = cap + k
     out["pubsve"]["min_bytes"] = n_runs * n_sweeps * n * 3 * n * 4
     out["pubsve"]["dependent_steps"] = n_sweeps * n

@@ -4,8 +4,8 @@ Two measurements on the contextual Rastrigin (aC-REPS, update every 200, N_upd =
 float32), written as JSON and drawn as one figure:
 
 - **batch**: time per episode against the number of runs vmapped in one jitted run
-  (one compilation per batch size; the first call is a warm-up, the best of the next
-  two counts). Flat once the device is full.
+  (one compilation per batch size; the median of three calls after a warm-up). Flat
+  once the device is full.
 - **history**: the time of one update against the number of episodes in the history,
   for a fixed batch of runs. The steps of the batched engine (``runner.make_core``)
   are jitted once and called update by update from Python, so each update is timed
@@ -26,6 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from benchmarks.run import bench_jcps
 from jcps import envs, runner
 from jcps.features import FeatureSpec
 
@@ -47,36 +48,16 @@ def _peak_bytes() -> int | None:
 
 
 def batch_scaling(sizes: list[int], n_episodes: int) -> list[dict]:
-    """Seconds per episode of whole jitted runs, by the number of runs in the batch."""
-    env = envs.make("rastrigin")
-    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
-    run = jax.jit(jax.vmap(runner.make_run(_static(n_episodes), env), in_axes=(None, 0)))
+    """Seconds per episode of whole jitted runs, by the number of runs in the batch
+    (``benchmarks.run.bench_jcps``: the median of three calls after a warm-up)."""
     rows = []
     for n_runs in sizes:
-        keys = jax.random.split(jax.random.key(0), n_runs)
-        t0 = time.perf_counter()
-        compiled = run.lower(hyper, keys).compile()
-        t_compile = time.perf_counter() - t0
-        jax.block_until_ready(compiled(hyper, keys))
-        times = []
-        for _ in range(2):
-            t0 = time.perf_counter()
-            jax.block_until_ready(compiled(hyper, keys))
-            times.append(time.perf_counter() - t0)
-        dt = min(times)
-        rows.append(
-            dict(
-                runs=n_runs,
-                episodes=n_runs * n_episodes,
-                seconds=dt,
-                compile_s=t_compile,
-                us_per_episode=1e6 * dt / (n_runs * n_episodes),
-                peak_bytes=_peak_bytes(),
-            )
-        )
+        row = bench_jcps(n_runs, n_episodes, UPDATE_EVERY, "acreps")
+        row |= dict(us_per_episode=1e6 / row["episodes_per_s"], peak_bytes=_peak_bytes())
+        rows.append(row)
         print(
-            f"batch {n_runs:5d} runs: {rows[-1]['us_per_episode']:8.3f} µs/episode, "
-            f"{dt:7.2f} s, compile {t_compile:5.1f} s",
+            f"batch {n_runs:5d} runs: {row['us_per_episode']:8.3f} µs/episode, "
+            f"{row['seconds']:7.2f} s, compile {row['compile_s']:5.1f} s",
             flush=True,
         )
     return rows

@@ -219,9 +219,6 @@ class Parts(NamedTuple):
     sample_batch: Callable
     choose: Callable
     observe: Callable
-    raw: Callable
-    test_error: Callable
-    context_errors: Callable
 
 
 class Core(NamedTuple):
@@ -279,9 +276,6 @@ def make_core(static: Static, env: Env) -> Core:
         r = jax.vmap(env.reward_fn)(k["test_s"], test_actions(pol, fparams, k))
         return k["test_v"] - r
 
-    def test_error(pol, fparams, k):
-        return jnp.mean(context_errors(pol, fparams, k))
-
     def run(hyper: Hyper, key: jax.Array) -> tuple[RunState, Metrics]:
         # GPUs default to TF32 (10-bit mantissa) for float32 products, which breaks the
         # dual's whitening and the weighted fit (measured on an H200: KL off ε by 1.5
@@ -314,11 +308,6 @@ def make_core(static: Static, env: Env) -> Core:
 
         def raw(u):
             return k["c_lo"] + u * (k["c_hi"] - k["c_lo"])
-
-        def batch_episodes(state: RunState, key):
-            """``update_every`` episodes at once, contexts uniform over the box."""
-            u, theta = sample_batch(state, key)
-            return u, theta, jax.vmap(env.reward_fn)(raw(u), theta), state.bandit
 
         def choose(state: RunState, b, key_episode):
             """One episode's training context (the bandit's arm) and parameters."""
@@ -521,9 +510,6 @@ def make_core(static: Static, env: Env) -> Core:
             sample_batch=sample_batch,
             choose=choose,
             observe=observe,
-            raw=raw,
-            test_error=lambda pol: test_error(pol, fparams, k),
-            context_errors=lambda pol: context_errors(pol, fparams, k),
         )
 
     def cast(hyper: Hyper) -> Hyper:
