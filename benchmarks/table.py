@@ -43,6 +43,8 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
                     runs=c["n_runs_total"],
                     episodes=episodes,
                     compile_s=c["compile_time_s"],
+                    # Compiled ahead in parallel: the part the sweep waited for.
+                    wait_s=c.get("compile_wait_s", c["compile_time_s"]),
                     run_s=c["run_time_s"],
                     episodes_per_s=c["episodes_per_s"],
                     reference_episodes_per_s=ref,
@@ -71,15 +73,17 @@ def markdown(table: list[dict], benches: dict[str, dict]) -> str:
         by_exp.setdefault(r["experiment"], []).append(r)
     lines += [
         "",
-        "| experiment | configurations | compile s | run s | total s |",
-        "|---|---:|---:|---:|---:|",
+        "| experiment | configurations | compile s (each its own) | waited for compiles s "
+        "| run s | wall s |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     total = 0.0
     for exp, rs in by_exp.items():
-        c, t = sum(r["compile_s"] for r in rs), sum(r["run_s"] for r in rs)
-        total += c + t
-        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {t:.0f} | {c + t:.0f} |")
-    lines.append(f"| **all** | {len(table)} | | | **{total:.0f}** |")
+        c, w = sum(r["compile_s"] for r in rs), sum(r["wait_s"] for r in rs)
+        t = sum(r["run_s"] for r in rs)
+        total += w + t
+        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} |")
+    lines.append(f"| **all** | {len(table)} | | | | **{total:.0f}** |")
     for platform, bench in benches.items():
         lines += [
             "",

@@ -14,10 +14,12 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import platform
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from importlib import metadata
 from pathlib import Path
 
@@ -54,6 +56,11 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             pass
     return out
+
+
+def compile_workers(n_configs: int) -> int:
+    """Threads that compile configurations ahead: half the cores, at most one each."""
+    return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
 
 
 def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
@@ -109,7 +116,8 @@ def run_experiment(
     chunk = -(-chunk // n_dev) * n_dev
     n_chunks = -(-batch // chunk)
     padded = n_chunks * chunk
-    sharding = NamedSharding(Mesh(np.array(devices), ("runs",)), PartitionSpec("runs"))
+    mesh = Mesh(np.array(devices), ("runs",))
+    sharding = NamedSharding(mesh, PartitionSpec("runs"))
 
     # Run i is grid point i // R with seed i % R; the padding repeats the last run.
     run_index = np.minimum(np.arange(padded), batch - 1)
@@ -165,30 +173,62 @@ def run_experiment(
         for entry in manifest["configurations"].values():  # written before it was recorded
             entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
 
-    todo = [(m, ue) for m in exp.methods for ue in exp.update_every]
-    bar = tqdm(
-        todo, desc=exp.name, unit="config", disable=not (progress and writer), file=sys.stderr
-    )
-    for method, ue in bar:
+    todo = []  # the configurations still to run, in order
+    for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
         name = results.config_file(method, ue)
         digest = _config_hash(exp, method, ue)
         path = out / name
         if resume and path.exists():
             stored = results.load_npz(path).get("config_hash")
             if stored is not None and str(stored) == digest:
-                bar.set_postfix_str(f"{name}: done earlier, skipped")
                 continue
-        bar.set_postfix_str(f"{name}: compiling")
+        todo.append((method, ue, name, digest, path))
+    n_skipped = len(exp.methods) * len(exp.update_every) - len(todo)
+
+    def compile_config(method, ue):
+        """Trace and compile one configuration (run in a worker thread)."""
         static = exp.static(method, ue)
         run_one = runner.make_run(static, env)
 
-        def run_kept(hyper, key_data, run_one=run_one):  # only what is saved leaves
+        def run_kept(hyper, key_data):  # only what is saved leaves
             state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
             return state.policy, metrics
 
-        run = jax.jit(jax.vmap(run_kept))
+        batched = jax.vmap(run_kept)
+        if n_dev > 1:  # each device runs its own runs: nothing for the partitioner to guess
+            # (a Pallas kernel, such as PUBSVE's SOR on GPUs, has no partitioning rule)
+            batched = jax.shard_map(
+                batched,
+                mesh=mesh,
+                in_specs=PartitionSpec("runs"),
+                out_specs=PartitionSpec("runs"),
+                check_vma=False,
+            )
+        t = time.perf_counter()
+        compiled = jax.jit(batched).lower(*chunks[0]).compile()
+        return static, compiled, time.perf_counter() - t
+
+    # XLA compiles outside the GIL: every configuration is compiled ahead, in
+    # parallel, while the earlier ones run; results do not depend on it.
+    t_sweep = time.perf_counter()
+    pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
+    futures = [pool.submit(compile_config, m, ue) for m, ue, *_ in todo]
+    bar = tqdm(
+        total=len(todo) + n_skipped,
+        initial=n_skipped,
+        desc=exp.name,
+        unit="config",
+        disable=not (progress and writer),
+        file=sys.stderr,
+    )
+    for (method, ue, name, digest, path), future in zip(todo, futures, strict=True):
+        bar.set_postfix_str(f"{name}: compiling")
         t0 = time.perf_counter()
-        compiled = run.lower(*chunks[0]).compile()
+        try:
+            static, compiled, t_compile = future.result()
+        except BaseException:  # a failed compile or a Ctrl-C: drop the queued ones
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
         t1 = time.perf_counter()
         outs = []
         bar.set_postfix_str(f"{name}: {batch} runs x {static.n_episodes} episodes")
@@ -203,6 +243,7 @@ def run_experiment(
         )
         for h_chunk, k_chunk in inner:
             outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
+        del compiled  # its device buffers and executable are not needed again
         final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
         t2 = time.perf_counter()
 
@@ -225,14 +266,23 @@ def run_experiment(
             "method": method,
             "update_every": ue,
             "device": devices[0].device_kind,
-            "compile_time_s": t1 - t0,
+            "compile_time_s": t_compile,  # its own compilation (in parallel with others)
+            "compile_wait_s": t1 - t0,  # what the sweep waited for it
             "run_time_s": t2 - t1,
             "episodes_per_s": n_eps / (t2 - t1),
             "n_runs_total": batch,
         }
         bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
+        bar.update()
         if writer:
             results.save_json(manifest_path, manifest)
+    bar.close()
+    pool.shutdown()
+    if todo:
+        manifest["last_sweep"] = {  # this invocation's wall time, compilation included
+            "configurations": [name for _, _, name, _, _ in todo],
+            "wall_time_s": time.perf_counter() - t_sweep,
+        }
 
     if not writer:
         return out
