@@ -83,29 +83,38 @@ def bench_jcps(
     }
 
 
-def bench_arm(n_throws: int = 256) -> dict:
+def bench_arm(batches: tuple[int, ...] = (256,)) -> dict:
     """Throws per second: the jitted, vmapped MJX rollout against C MuJoCo on all cores
-    (``mujoco.rollout``) on the same model and the same joint targets."""
+    (``mujoco.rollout``) on the same model and the same joint targets, at each batch
+    size; the top-level numbers are the largest batch's (a paper-scale sweep throws
+    25,000-48,000 balls per step). The C simulator's rate does not depend on the batch."""
     import jax.numpy as jnp
 
     from jcps.envs import arm
 
     rng = np.random.default_rng(0)
-    W = jnp.asarray(arm.initial_weights() + rng.normal(0, 50, (n_throws, 60)), jnp.float32)
     mjx_fn = jax.jit(jax.vmap(arm.release_state))
+    by_batch = []
+    for n in batches:
+        W = jnp.asarray(arm.initial_weights() + rng.normal(0, 50, (n, 60)), jnp.float32)
+        jax.block_until_ready(mjx_fn(W))  # compile
+        best = np.inf
+        for _ in range(2):
+            t0 = time.perf_counter()
+            jax.block_until_ready(mjx_fn(W))
+            best = min(best, time.perf_counter() - t0)
+        by_batch.append(dict(n_throws=n, mjx_throws_per_s=n / best))
     targets = np.asarray(jax.jit(jax.vmap(arm.joint_targets))(W))[:, : arm.RELEASE_STEP + 1]
-    jax.block_until_ready(mjx_fn(W))
-    arm.release_states_c(targets)
+    arm.release_states_c(targets[:64])  # the worker pool
     t0 = time.perf_counter()
-    jax.block_until_ready(mjx_fn(W))
-    t1 = time.perf_counter()
     arm.release_states_c(targets)
-    t2 = time.perf_counter()
+    c_rate = len(targets) / (time.perf_counter() - t0)
+    top = by_batch[-1]
     return dict(
-        n_throws=n_throws,
-        mjx_throws_per_s=n_throws / (t1 - t0),
-        c_throws_per_s=n_throws / (t2 - t1),
-        ratio=(t2 - t1) / (t1 - t0),
+        **top,
+        c_throws_per_s=c_rate,
+        ratio=top["mjx_throws_per_s"] / c_rate,
+        by_batch=[r | {"ratio": r["mjx_throws_per_s"] / c_rate} for r in by_batch],
     )
 
 
@@ -132,32 +141,42 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
         s[:, :cap], y[:, :cap]
     )
 
-    def fit_pubsve(up, s_new, r_new):
+    def fit_pubsve(up, s_new, r_new, impl="auto"):
         model, info = pubsve.incremental_fit(
-            up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps
+            up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps, impl
         )
         return model.lam, info.sweeps
 
-    out = {}
-    for name, fn, args in (
-        ("svr", fit_svr, (s, y, mask)),
-        ("pubsve", fit_pubsve, (carried, s[:, cap : cap + k], y[:, cap : cap + k])),
-    ):
+    pubsve_args = (carried, s[:, cap : cap + k], y[:, cap : cap + k])
+    cases = [("svr", fit_svr, (s, y, mask)), ("pubsve", fit_pubsve, pubsve_args)]
+    if jax.default_backend() == "gpu":  # "auto" is the Pallas kernel there: the XLA loop too
+        cases.append(
+            ("pubsve_xla", lambda *a: fit_pubsve(*a, impl="xla"), pubsve_args),
+        )
+    out, results = {}, {}
+    for name, fn, args in cases:
         compiled = jax.jit(jax.vmap(fn)).lower(*args).compile()
-        jax.block_until_ready(compiled(*args))
+        results[name] = jax.block_until_ready(compiled(*args))
         times = []
         for _ in range(3):
             t0 = time.perf_counter()
             jax.block_until_ready(compiled(*args))
             times.append(time.perf_counter() - t0)
         out[name] = {"seconds": min(times)}
+    if "pubsve_xla" in results:  # the kernel checked against the loop on the same card
+        lam, lam_xla = results["pubsve"][0], results["pubsve_xla"][0]
+        out["pubsve"]["max_abs_diff_vs_xla"] = float(jnp.max(jnp.abs(lam - lam_xla)))
+        out["pubsve"]["max_abs_lambda"] = float(jnp.max(jnp.abs(lam_xla)))
     # The floors: bytes that must cross the memory bus at least once per dependent step.
     # SVR: every ADMM step reads the n x (m+1) matrix [Z 1] twice (x- and y-products).
     out["svr"]["min_bytes"] = n_runs * n_iter * 2 * n_svr * (m + 1) * 4
-    # PUBSVE: every coordinate step reads row i of Q and reads and writes Qλ (3n floats).
+    # PUBSVE: every coordinate step reads row i of Q (n floats; Qλ and λ can stay in
+    # registers, as the Pallas kernel keeps them), so a sweep reads Q once.
     n = cap + k
-    out["pubsve"]["min_bytes"] = n_runs * n_sweeps * n * 3 * n * 4
-    out["pubsve"]["dependent_steps"] = n_sweeps * n
+    for name in ("pubsve", "pubsve_xla"):
+        if name in out:
+            out[name]["min_bytes"] = n_runs * n_sweeps * n * n * 4
+            out[name]["dependent_steps"] = n_sweeps * n
     out.update(runs=n_runs, svr_points=n_svr, svr_iters=n_iter, pubsve_samples=n)
     return out
 
@@ -263,17 +282,23 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:12} {row['episodes_per_s']:>12,.0f} episodes/s   {slow:5.2f}x the batched time"
         )
     rows["context_selection"] = selection
-    rows["arm"] = bench_arm(4096 if device.platform == "gpu" else 256)
+    rows["arm"] = bench_arm((4096, 16384, 65536) if device.platform == "gpu" else (256,))
     a = rows["arm"]
     print(
-        f"\narm throw (140 ms, 70 physics steps), {a['n_throws']} throws: MJX vmapped "
-        f"{a['mjx_throws_per_s']:,.0f}/s, C MuJoCo (mujoco.rollout, all cores) "
-        f"{a['c_throws_per_s']:,.0f}/s, MJX/C {a['ratio']:.2f}x"
+        f"\narm throw (140 ms, 70 physics steps): C MuJoCo (mujoco.rollout, all cores) "
+        f"{a['c_throws_per_s']:,.0f}/s"
     )
+    for r in a["by_batch"]:
+        print(
+            f"  MJX vmapped over {r['n_throws']:>6} throws: {r['mjx_throws_per_s']:>10,.0f}/s, "
+            f"MJX/C {r['ratio']:.2f}x"
+        )
     runs = 750 if device.platform == "gpu" else 50
     k = rows["kernels"] = bench_kernels(runs)
     print(f"\nkernels vmapped over {runs} runs:")
-    for name in ("svr", "pubsve"):
+    for name in ("svr", "pubsve", "pubsve_xla"):
+        if name not in k:
+            continue
         row = k[name]
         rate = row["min_bytes"] / row["seconds"] / 1e9
         print(
@@ -285,6 +310,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{k['pubsve_samples']} samples, 50 sweeps = {k['pubsve']['dependent_steps']:,} "
         "dependent coordinate steps)"
     )
+    if "max_abs_diff_vs_xla" in k["pubsve"]:
+        print(
+            f"        Pallas SOR against the XLA loop: largest |Δλ| "
+            f"{k['pubsve']['max_abs_diff_vs_xla']:.2e} "
+            f"(largest λ {k['pubsve']['max_abs_lambda']:.2e})"
+        )
     rows["ask_tell"] = bench_ask_tell()
     a = rows["ask_tell"]
     print(

@@ -4,12 +4,16 @@
   pedestal 1 m above the ground, facing +y. The ball (0.1 kg) rides in the hand as
   part of the hand body; its release and flight are computed by jcps.envs.arm.
   Position actuators track the DMP's joint targets; contacts are off (nothing
-  touches during a throw), which keeps MJX's step a pure rigid-body step.
+  touches during a throw), and so is the constraint stage: the actuators' ctrlrange
+  keeps every target inside the joint's range, and no joint limit became active in
+  900 throws of weights drawn around the initial throw with sigma up to 1000
+  (docs/decisions.md). Without constraints MJX's step is a pure rigid-body step, with
+  no solver loop.
 -->
 <mujoco model="arm6">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="Euler" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+    <flag contact="disable" constraint="disable"/>
   </option>
   <default>
     <joint type="hinge" damping="0.5" armature="0.02" limited="true"/>
