@@ -2,8 +2,11 @@
 # One call of the device tool: paper-scale sweeps on a GPU, results under results/paper.
 # Usage (on the GPU machine, repository root): bash benchmarks/device.sh SECONDS ITEM...
 # An ITEM is an experiment name (experiments/NAME.toml, results in results/paper/NAME),
-# "bench" (python -m benchmarks.run -> results/bench/gpu.json) or "scaling"
-# (python -m benchmarks.scaling -> results/bench/scaling_gpu.*).
+# "bench" (python -m benchmarks.run -> results/bench/gpu.json), "scaling"
+# (python -m benchmarks.scaling -> results/bench/scaling_gpu.*), "probe" (does the
+# Pallas SOR kernel work on this GPU? if not, later items use JCPS_PUBSVE_IMPL=xla) or
+# "reproduce" (python -m jcps.reproduce --profile paper, all experiments and figures,
+# into results/paper_gpu).
 # Wheels for packages the machine lacks (mujoco, mujoco-mjx and their pure-Python
 # needs) travel in .whl/. Finished configurations are skipped (--resume), so the
 # same command continues on a fresh machine from the results that travel back.
@@ -29,6 +32,9 @@ for item in "$@"; do
   [ "$left" -lt 20 ] && break
   echo "== $item: $left s left"
   case "$item" in
+    probe) timeout "$left" python3 -m benchmarks.probe || export JCPS_PUBSVE_IMPL=xla ;;
+    reproduce) timeout "$left" python3 -m jcps.reproduce --profile paper \
+      --results results/paper_gpu 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
     bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json 2>&1 | tail -40 ;;
     scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu 2>&1 | tail -20 ;;
     *) timeout "$left" python3 -m jcps.sweep "experiments/$item.toml" --profile paper \

@@ -29,6 +29,7 @@ Example:
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import jax
@@ -40,6 +41,7 @@ from jcps.kernels import rbf
 # Coordinate steps per loop iteration: the sweep is sequential, so loop overhead,
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
 UNROLL = 4
+IMPLS = ("auto", "xla", "pallas")
 
 
 class PubsveModel(NamedTuple):
@@ -79,6 +81,7 @@ def fit(
     tol=1e-6,
     max_sweeps: int = 500,
     lam0: Float[Array, " n"] | None = None,
+    impl: str = "auto",
 ) -> tuple[PubsveModel, PubsveInfo]:
     """Solve the PUBSVE dual by projected SOR on the unmasked samples.
 
@@ -91,6 +94,10 @@ def fit(
             reward units, relative to the rewards' range).
         max_sweeps: the sweep budget (static guard of the while loop).
         lam0: a warm start.
+        impl: "xla" (a ``fori_loop`` of coordinate steps), "pallas" (the whole solve
+            in one kernel, ``jcps.sor_pallas``; interpreted off a GPU) or "auto":
+            "pallas" on a GPU, "xla" elsewhere (the environment variable
+            ``JCPS_PUBSVE_IMPL=xla|pallas`` overrides it). The two agree to rounding.
 
     Returns:
         ``(PubsveModel, PubsveInfo)``; never raises inside jit.
@@ -104,6 +111,22 @@ def fit(
     Q = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s) + 1.0 / H, 0.0)
     diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
     lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
+    if impl not in IMPLS:
+        raise ValueError(f"pubsve: impl must be one of {IMPLS}, got {impl!r}")
+    if impl == "auto":
+        impl = os.environ.get("JCPS_PUBSVE_IMPL", "")  # an override, e.g. "xla" on a GPU
+        if impl not in IMPLS[1:]:
+            impl = "pallas" if jax.default_backend() == "gpu" else "xla"
+    if impl == "pallas":
+        from jcps import sor_pallas
+
+        w = jnp.where(mask, omega / diag, 0.0)
+        lam, k, change = sor_pallas.sor(Q, w, w * rs, lam, tol * scale, max_sweeps)
+        model = PubsveModel(
+            s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype)
+        )
+        info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
+        return model, info
     Qlam = Q @ lam
 
     def coordinate(i, carry):
@@ -148,6 +171,7 @@ def incremental_fit(
     omega=1.0,
     tol=1e-6,
     max_sweeps: int = 500,
+    impl: str = "auto",
 ) -> tuple[PubsveModel, PubsveInfo]:
     """Train on the new samples plus ``previous``'s support vectors (paper §3.3).
 
@@ -162,7 +186,7 @@ def incremental_fit(
     r = jnp.concatenate([previous.r, r_new])
     mask = jnp.concatenate([keep, mask_new])
     lam0 = jnp.concatenate([jnp.where(keep, previous.lam, 0.0), jnp.zeros_like(r_new)])
-    model, info = fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0)
+    model, info = fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl)
     # Compact: the C support vectors of largest λ go back into the fixed buffer.
     score = jnp.where(model.lam > 0, model.lam, -1.0)
     _, idx = jax.lax.top_k(score, capacity)

@@ -118,3 +118,48 @@ def test_kernel_width_rule():
     s = jnp.array([[0.0], [1.0], [0.5]])
     # Pairwise distances 1, 0.5, 0.5: mean 2/3, γ = 10 · 2/3.
     assert float(pubsve.kernel_width(s, jnp.ones(3, bool))) == pytest.approx(20 / 3)
+
+
+def test_pallas_kernel_matches_slsqp_and_the_xla_loop():
+    """The one-kernel SOR (Pallas, interpreted on the CPU) against the same oracle,
+    and against the XLA loop: vmapped, masked rows, a warm start, n not a power of 2."""
+    rng = np.random.default_rng(7)
+    n, B = 37, 3
+    s = rng.uniform(size=(B, n, 2))
+    r = -3 * ((s - 0.4) ** 2).sum(-1) - 0.3 * rng.exponential(size=(B, n))
+    mask = rng.uniform(size=(B, n)) < 0.8
+    mask[0] = True
+    lam0 = np.where(rng.uniform(size=(B, n)) < 0.3, rng.uniform(0, 0.1, (B, n)), 0.0)
+
+    def solve(impl):
+        return jax.jit(
+            jax.vmap(
+                lambda s, r, m, l0: pubsve.fit(
+                    s, r, m, 100.0, 5.0, tol=1e-10, max_sweeps=20000, lam0=l0, impl=impl
+                )
+            )
+        )(*map(jnp.asarray, (s, r, mask, lam0)))
+
+    (m_x, i_x), (m_p, i_p) = solve("xla"), solve("pallas")
+    np.testing.assert_allclose(np.asarray(m_p.lam), np.asarray(m_x.lam), rtol=0, atol=1e-9)
+    assert np.all(np.asarray(m_p.lam)[~mask] == 0.0)
+    assert np.all(np.abs(np.asarray(i_p.sweeps) - np.asarray(i_x.sweeps)) <= 1)
+    ref, _ = primal_reference(s[0], r[0], 100.0, 5.0)
+    test = jnp.asarray(rng.uniform(size=(50, 2)))
+    got = pubsve.predict(jax.tree.map(lambda x: x[0], m_p), test)
+    np.testing.assert_allclose(np.asarray(got), ref(np.asarray(test)), atol=1e-5)
+
+
+def test_pallas_kernel_stops_at_the_sweep_budget():
+    rng = np.random.default_rng(3)
+    s = jnp.asarray(rng.uniform(size=(20, 1)))
+    r = jnp.asarray(rng.normal(size=20))
+    _, info = pubsve.fit(s, r, jnp.ones(20, bool), 1.0, 50.0, tol=0.0, max_sweeps=3, impl="pallas")
+    _, ref_info = pubsve.fit(s, r, jnp.ones(20, bool), 1.0, 50.0, tol=0.0, max_sweeps=3, impl="xla")
+    assert int(info.sweeps) == 3
+    np.testing.assert_allclose(float(info.max_change), float(ref_info.max_change), rtol=1e-9)
+
+
+def test_unknown_impl_is_refused():
+    with pytest.raises(ValueError, match="impl"):
+        pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, impl="cuda")

@@ -1,0 +1,119 @@
+"""PUBSVE's projected SOR as one Pallas (Triton) kernel: every sweep in one launch.
+
+The SOR sweep is sequential: coordinate i needs the λ that coordinate i − 1 just
+wrote. In XLA each coordinate step is at least one kernel launch, so on a GPU the
+13,200 dependent steps of one update (264 samples × 50 sweeps) cost ~7 µs each
+whatever the batch (docs/decisions.md, "GPU costs"). Here one program per
+problem (one run, under ``vmap`` one grid cell per run) keeps λ and Qλ in
+registers for the whole solve and reads one row of Q per step; the only
+synchronisation left is inside one warp.
+
+The arithmetic is that of ``pubsve.fit``'s coordinate step, rearranged:
+
+    λ_i ← max(0, λ_i − w_i (Qλ)_i + v_i),   w = ω / Q_ii,   v = ω r_i / Q_ii,
+
+with w = v = 0 on masked rows (whose λ is 0 and stays 0). Off a GPU the kernel
+runs in Pallas's interpreter, which is how the tests check it against the XLA
+loop on a CPU.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+
+def _next_pow2(n: int) -> int:
+    return 1 << max(0, (n - 1).bit_length())
+
+
+# Rows of Q in flight: the row for step i + AHEAD is requested at step i, so a load's
+# latency overlaps the steps before it (the rows do not depend on λ).
+AHEAD = 2
+
+
+def _kernel(q_ref, w_ref, v_ref, lam0_ref, qlam0_ref, par_ref, lam_ref, info_ref, *, n, max_sweeps):
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plgpu
+
+    width = lam0_ref.shape[0]
+    iota = jax.lax.broadcasted_iota(jnp.int32, (width,), 0)
+    in_row = iota < n
+    w, v = w_ref[...], v_ref[...]
+    tol = par_ref[0]
+    dtype = w.dtype
+
+    def row(i):  # row i of the flattened Q: n values, read as a power-of-2 vector
+        i = jnp.minimum(i, n - 1)
+        return plgpu.load(q_ref.at[pl.ds(i * n, width)], mask=in_row, other=0.0)
+
+    def coordinate(i, carry):
+        lam, qlam, rows, change = carry
+        rows = (*rows, row(i + AHEAD))
+        here = iota == i
+        lam_i = jnp.sum(jnp.where(here, lam, 0.0))
+        u_i = jnp.sum(jnp.where(here, lam - w * qlam + v, 0.0))
+        delta = jnp.maximum(u_i, 0.0) - lam_i
+        lam = jnp.where(here, lam_i + delta, lam)
+        return lam, qlam + delta * rows[0], rows[1:], jnp.maximum(change, jnp.abs(delta))
+
+    def sweep(carry):
+        lam, qlam, _, k = carry
+        rows = tuple(row(j) for j in range(AHEAD))
+        lam, qlam, _, change = jax.lax.fori_loop(
+            0, n, coordinate, (lam, qlam, rows, jnp.zeros((), dtype))
+        )
+        return lam, qlam, change, k + 1
+
+    def not_done(carry):
+        _, _, change, k = carry
+        return (k < max_sweeps) & (change > tol)
+
+    init = (lam0_ref[...], qlam0_ref[...], jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
+    lam, _, change, k = jax.lax.while_loop(not_done, sweep, init)
+    lam_ref[...] = lam
+    info_ref[0] = k.astype(dtype)
+    info_ref[1] = change
+
+
+def sor(Q, w, v, lam0, tol_abs, max_sweeps: int, interpret: bool | None = None):
+    """Projected SOR sweeps until the largest |Δλ_i| of a sweep is ≤ ``tol_abs``.
+
+    Args:
+        Q: [n, n] symmetric, zero on masked rows and columns.
+        w, v: [n] the step's scale ω/Q_ii and offset ω r_i/Q_ii (0 where masked).
+        lam0: [n] the start (0 where masked); tol_abs: the stopping threshold.
+        max_sweeps: the sweep budget.
+        interpret: run in Pallas's interpreter (default: when not on a GPU).
+
+    Returns:
+        ``(λ [n], sweeps used, largest |Δλ_i| of the last sweep)``.
+    """
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plgpu
+
+    n = Q.shape[-1]
+    width = _next_pow2(max(n, 2))
+    dtype = Q.dtype
+    pad = width - n
+    # Flat, with room after the last row for a power-of-2 read (masked to n values).
+    Qp = jnp.pad(jnp.reshape(Q, (n * n,)), (0, width))
+    wp, vp, lp = (jnp.pad(x, (0, pad)) for x in (w, v, lam0))
+    qlam0 = jnp.pad(Q @ lam0, (0, pad))
+    par = jnp.stack([jnp.asarray(tol_abs, dtype), jnp.zeros((), dtype)])
+    if interpret is None:
+        interpret = jax.default_backend() != "gpu"
+    call = pl.pallas_call(
+        functools.partial(_kernel, n=n, max_sweeps=max_sweeps),
+        out_shape=(
+            jax.ShapeDtypeStruct((width,), dtype),
+            jax.ShapeDtypeStruct((2,), dtype),
+        ),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=1, num_stages=1),
+        name="pubsve_sor",
+    )
+    lam, info = call(Qp, wp, vp, lp, qlam0, par)
+    return lam[:n], info[0].astype(jnp.int32), info[1]
