@@ -170,6 +170,8 @@ def run_experiment(
     if resume and manifest_path.exists():
         earlier = results.load_json(manifest_path)
         manifest["configurations"] = earlier.get("configurations", {})
+        if "last_sweep" in earlier:  # kept until a sweep here runs something
+            manifest["last_sweep"] = earlier["last_sweep"]
         for entry in manifest["configurations"].values():  # written before it was recorded
             entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
 
