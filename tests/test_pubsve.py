@@ -163,3 +163,19 @@ def test_pallas_kernel_stops_at_the_sweep_budget():
 def test_unknown_impl_is_refused():
     with pytest.raises(ValueError, match="impl"):
         pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, impl="cuda")
+
+
+def test_impl_override_from_the_environment(monkeypatch):
+    """JCPS_PUBSVE_IMPL picks the implementation behind "auto" (the GPU fallback)."""
+    import jcps.sor_pallas
+
+    calls = []
+    real = jcps.sor_pallas.sor
+    monkeypatch.setattr(jcps.sor_pallas, "sor", lambda *a, **k: calls.append(1) or real(*a, **k))
+    s, r = jnp.linspace(0, 1, 6)[:, None], jnp.arange(6.0)
+    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "pallas")
+    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
+    assert calls == [1]
+    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "xla")
+    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
+    assert calls == [1]
