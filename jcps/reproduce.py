@@ -3,7 +3,9 @@
 ``--profile quick`` is sized for a 2-core CPU (fewer runs and episodes; every
 figure says so); ``--profile paper`` is the paper's scale, for a GPU. Finished
 configurations are skipped (``--resume`` semantics), so an interrupted
-reproduction continues where it stopped.
+reproduction continues where it stopped. Every experiment's compilations are
+submitted at the start, to one pool of threads, and run while earlier experiments
+run.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from jcps import config, figures, illustrations, sweep
@@ -35,11 +38,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    # Every experiment's compilations go to one pool up front, so that later
+    # experiments compile while earlier ones run (results do not depend on it).
+    pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(sys.maxsize))
+    finishers = [sweep.start_experiment(e, root / e.name, resume=True, pool=pool) for e in exps]
     illustrations.write(root / "pubsve_toy")
-    for exp in exps:
-        t = time.perf_counter()
-        sweep.run_experiment(exp, root / exp.name, resume=True)
-        print(f"{exp.name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
+    try:
+        for exp, finish in zip(exps, finishers, strict=True):
+            t = time.perf_counter()
+            finish()
+            print(f"{exp.name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
+    finally:  # after a failure, drop the compilations not yet started
+        pool.shutdown(wait=False, cancel_futures=True)
     made = figures.draw_all(root, root / "figures")
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
     return 0

@@ -19,6 +19,7 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from importlib import metadata
 from pathlib import Path
@@ -87,6 +88,23 @@ def run_experiment(
 
     Returns:
         The results folder.
+    """
+    return start_experiment(exp, out, resume)(progress)
+
+
+def start_experiment(
+    exp: config.Experiment,
+    out: str | Path,
+    resume: bool = False,
+    pool: ThreadPoolExecutor | None = None,
+) -> Callable[..., Path]:
+    """Set up ``exp`` and submit its compilations to ``pool``; run nothing yet.
+
+    Returns ``finish(progress=True)``, which runs the configurations as their
+    compilations complete, writes the results folder and returns it. Starting
+    several experiments before finishing the first overlaps the later ones'
+    compilation with the earlier ones' runs (``jcps.reproduce`` does); results do
+    not depend on it. Without a pool the experiment gets its own.
     """
     import jax
 
@@ -212,93 +230,104 @@ def run_experiment(
 
     # XLA compiles outside the GIL: every configuration is compiled ahead, in
     # parallel, while the earlier ones run; results do not depend on it.
-    t_sweep = time.perf_counter()
-    pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
+    own_pool = pool is None
+    if own_pool:
+        pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
     futures = [pool.submit(compile_config, m, ue) for m, ue, *_ in todo]
-    bar = tqdm(
-        total=len(todo) + n_skipped,
-        initial=n_skipped,
-        desc=exp.name,
-        unit="config",
-        disable=not (progress and writer),
-        file=sys.stderr,
-    )
-    for (method, ue, name, digest, path), future in zip(todo, futures, strict=True):
-        bar.set_postfix_str(f"{name}: compiling")
-        t0 = time.perf_counter()
-        try:
-            static, compiled, t_compile = future.result()
-        except BaseException:  # a failed compile or a Ctrl-C: drop the queued ones
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        t1 = time.perf_counter()
-        outs = []
-        bar.set_postfix_str(f"{name}: {batch} runs x {static.n_episodes} episodes")
-        # The configuration's own bar: one step per chunk of runs, with its ETA.
-        inner = tqdm(
-            chunks,
-            desc=f"  {name}",
-            unit="chunk",
-            leave=False,
-            disable=not (progress and writer) or n_chunks == 1,
+
+    def finish(progress: bool = True) -> Path:
+        nonlocal manifest
+        t_sweep = time.perf_counter()
+        bar = tqdm(
+            total=len(todo) + n_skipped,
+            initial=n_skipped,
+            desc=exp.name,
+            unit="config",
+            disable=not (progress and writer),
             file=sys.stderr,
         )
-        for h_chunk, k_chunk in inner:
-            outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
-        del compiled  # its device buffers and executable are not needed again
-        final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
-        t2 = time.perf_counter()
+        for (method, ue, name, digest, path), future in zip(todo, futures, strict=True):
+            bar.set_postfix_str(f"{name}: compiling")
+            t0 = time.perf_counter()
+            try:
+                static, compiled, t_compile = future.result()
+            except BaseException:  # a failed compile or a Ctrl-C: drop the queued ones
+                for f in futures:
+                    f.cancel()
+                if own_pool:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            t1 = time.perf_counter()
+            outs = []
+            bar.set_postfix_str(f"{name}: {batch} runs x {static.n_episodes} episodes")
+            # The configuration's own bar: one step per chunk of runs, with its ETA.
+            inner = tqdm(
+                chunks,
+                desc=f"  {name}",
+                unit="chunk",
+                leave=False,
+                disable=not (progress and writer) or n_chunks == 1,
+                file=sys.stderr,
+            )
+            for h_chunk, k_chunk in inner:
+                outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
+            del compiled  # its device buffers and executable are not needed again
+            final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
+            t2 = time.perf_counter()
 
-        def grid_shape(x):
-            x = np.asarray(x)[:batch]
-            return x.reshape((G, R, *x.shape[1:]))
+            def grid_shape(x):
+                x = np.asarray(x)[:batch]
+                return x.reshape((G, R, *x.shape[1:]))
 
-        arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
-        arrays |= {
-            "W": grid_shape(final_policy.W),
-            "Sigma": grid_shape(final_policy.Sigma),
-            "episodes": runner.episodes(static),
-            "config_hash": np.array(digest),
-        }
-        arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
-        if writer:
-            results.save_npz(path, **arrays)
-        n_eps = batch * static.n_episodes
-        manifest["configurations"][name] = {
-            "method": method,
-            "update_every": ue,
-            "device": devices[0].device_kind,
-            "compile_time_s": t_compile,  # its own compilation (in parallel with others)
-            "compile_wait_s": t1 - t0,  # what the sweep waited for it
-            "run_time_s": t2 - t1,
-            "episodes_per_s": n_eps / (t2 - t1),
-            "n_runs_total": batch,
-        }
-        bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
-        bar.update()
-        if writer:
-            results.save_json(manifest_path, manifest)
-    bar.close()
-    pool.shutdown()
-    if todo:
-        manifest["last_sweep"] = {  # this invocation's wall time, compilation included
-            "configurations": [name for _, _, name, _, _ in todo],
-            "wall_time_s": time.perf_counter() - t_sweep,
-        }
+            arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
+            arrays |= {
+                "W": grid_shape(final_policy.W),
+                "Sigma": grid_shape(final_policy.Sigma),
+                "episodes": runner.episodes(static),
+                "config_hash": np.array(digest),
+            }
+            arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
+            if writer:
+                results.save_npz(path, **arrays)
+            n_eps = batch * static.n_episodes
+            manifest["configurations"][name] = {
+                "method": method,
+                "update_every": ue,
+                "device": devices[0].device_kind,
+                "compile_time_s": t_compile,  # its own compilation (in parallel with others)
+                "compile_wait_s": t1 - t0,  # what the sweep waited for it
+                "run_time_s": t2 - t1,
+                "episodes_per_s": n_eps / (t2 - t1),
+                "n_runs_total": batch,
+            }
+            bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
+            bar.update()
+            if writer:
+                results.save_json(manifest_path, manifest)
+        bar.close()
+        if own_pool:
+            pool.shutdown()
+        if todo:
+            manifest["last_sweep"] = {  # this invocation's wall time, compilation included
+                "configurations": [name for _, _, name, _, _ in todo],
+                "wall_time_s": time.perf_counter() - t_sweep,
+            }
 
-    if not writer:
+        if not writer:
+            return out
+        results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
+        if env.figure_data is not None:
+            for stem, arrays in env.figure_data().items():
+                results.save_npz(out / f"{stem}.npz", **arrays)
+        results.save_json(manifest_path, manifest)
+        manifest, runs = results.load_runs(out)
+        rows = results.summarise(manifest, runs)
+        results.save_csv(out / "summary.csv", rows)
+        if progress:
+            print_summary(manifest, rows)
         return out
-    results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
-    if env.figure_data is not None:
-        for stem, arrays in env.figure_data().items():
-            results.save_npz(out / f"{stem}.npz", **arrays)
-    results.save_json(manifest_path, manifest)
-    manifest, runs = results.load_runs(out)
-    rows = results.summarise(manifest, runs)
-    results.save_csv(out / "summary.csv", rows)
-    if progress:
-        print_summary(manifest, rows)
-    return out
+
+    return finish
 
 
 def print_summary(manifest: dict, rows: list[dict]) -> None:

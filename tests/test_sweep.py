@@ -150,6 +150,33 @@ def test_chunked_sweep_equals_one_call(tiny, tmp_path):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
 
 
+def test_experiments_started_together_equal_one_at_a_time(tiny, tmp_path):
+    """Two experiments compiling in one shared pool (as ``jcps.reproduce`` starts
+    them) give the arrays of each run on its own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    exp_a = config.load(tiny)
+    exp_b = config.load(tiny, n_runs=2)
+    alone = [
+        sweep.run_experiment(e, tmp_path / f"alone{i}", progress=False)
+        for i, e in enumerate((exp_a, exp_b))
+    ]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        finishers = [
+            sweep.start_experiment(e, tmp_path / f"shared{i}", pool=pool)
+            for i, e in enumerate((exp_a, exp_b))
+        ]
+        shared = [finish(progress=False) for finish in finishers]
+    for one, both in zip(alone, shared, strict=True):
+        for name in ("creps__ue50.npz", "creps__ue100.npz"):
+            a, b = results.load_npz(one / name), results.load_npz(both / name)
+            for k in ("test_error", "W", "Sigma"):
+                np.testing.assert_array_equal(a[k], b[k])
+        manifest = results.load_json(both / "manifest.json")
+        assert manifest["last_sweep"]["configurations"] == ["creps__ue50.npz", "creps__ue100.npz"]
+        assert all("compile_wait_s" in c for c in manifest["configurations"].values())
+
+
 CATAPULT = """
 [experiment]
 name = "catapult"
