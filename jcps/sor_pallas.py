@@ -102,6 +102,7 @@ def sor(Q, w, v, lam0, tol_abs, max_sweeps: int, interpret: bool | None = None):
     Qp = jnp.pad(jnp.reshape(Q, (n * n,)), (0, width))
     wp, vp, lp = (jnp.pad(x, (0, pad)) for x in (w, v, lam0))
     qlam0 = jnp.pad(Q @ lam0, (0, pad))
+    # Traced scalars travel as a small array (the second slot is unused padding).
     par = jnp.stack([jnp.asarray(tol_abs, dtype), jnp.zeros((), dtype)])
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
