@@ -37,6 +37,10 @@ from jaxtyping import Array, Bool, Float
 
 ETA_START = 1.0  # in standardised reward units
 N_LINESEARCH = 16  # step sizes 1, 1/2, ..., 2^-15
+# Damping of the Newton system, relative to the largest curvature: every iteration
+# tries each (step size, damping) pair at once and keeps the best that satisfies
+# Armijo's rule (docs/decisions.md, "C-REPS dual solver").
+DAMPING = (0.0, 1e-6, 1e-4, 1e-2, 1.0)
 
 
 class DualSolution(NamedTuple):
@@ -143,18 +147,25 @@ def solve_dual(
         return value, grad, H
 
     steps = 0.5 ** jnp.arange(N_LINESEARCH, dtype=dtype)
+    damping = jnp.asarray(DAMPING, dtype)
 
     def newton(x, _):
         f0, g, H = derivatives(x)
         evals, evecs = jnp.linalg.eigh(H)
-        floor = 1e-10 * (1.0 + jnp.max(jnp.abs(evals)))
-        direction = -evecs @ ((evecs.T @ g) / jnp.maximum(jnp.abs(evals), floor))
-        trial = x[None, :] + steps[:, None] * direction[None, :]
+        scale_h = 1.0 + jnp.max(jnp.abs(evals))
+        # Directions for |Λ| + μ, μ from pure Newton to nearly a gradient step: where
+        # the weights collapse onto a few samples H is nearly singular in ν, and the
+        # undamped step is useless at any length (the solver stalled there before).
+        curv = jnp.maximum(jnp.abs(evals)[None, :], 1e-10 * scale_h) + damping[:, None] * scale_h
+        directions = -((evecs.T @ g)[None, :] / curv) @ evecs.T  # [n_damping, F + 1]
+        trial = x + steps[:, None, None] * directions[None, :, :]  # [steps, damping, F + 1]
+        trial = trial.reshape(-1, x.shape[0])
         f_trial = jax.vmap(objective)(trial)
-        armijo = f_trial <= f0 + 1e-4 * steps * (g @ direction)
-        ok = armijo & jnp.isfinite(f_trial)
-        k = jnp.argmax(ok)
-        moved = jnp.any(ok) & (jnp.max(jnp.abs(steps[k] * direction)) > 1e-14)
+        decrease = (steps[:, None] * (directions @ g)[None, :]).reshape(-1)
+        ok = (f_trial <= f0 + 1e-4 * decrease) & jnp.isfinite(f_trial)
+        k = jnp.argmin(jnp.where(ok, f_trial, jnp.inf))  # the best accepted trial
+        move = trial[k] - x
+        moved = jnp.any(ok) & (jnp.max(jnp.abs(move)) > 1e-14)
         x_new = jnp.where(moved, trial[k], x)
         return x_new, moved
 

@@ -580,16 +580,18 @@ def make_core(static: Static, env: Env) -> Core:
 # Bumped when a change of code alters a component's results; part of every sweep
 # configuration's hash that uses it, so that ``--resume`` reruns it instead of mixing.
 # svr 2: ADMM on the Nyström primal (was FISTA on the dual, 300 steps, 64 landmarks).
-NUMERICS = {"svr": 2}
+NUMERICS = {"svr": 2, "creps": 2}
 
 
 def numerics(static: Static) -> dict:
     """What a configuration's arrays depend on beyond its TOML: versions and defaults
-    of the components it uses (empty for C-REPS with uniform contexts)."""
+    of the components it uses. Every method solves the C-REPS dual; version 2 is the
+    damped Newton solver (version 1 stalled where the weights collapse)."""
+    out = {"creps": NUMERICS["creps"]}
     if static.method != "acreps":
-        return {}
+        return out
     svr_fields = ("svr_max_samples", "svr_iters", "svr_landmarks")
-    return {"svr": NUMERICS["svr"]} | {k: getattr(static, k) for k in svr_fields}
+    return out | {"svr": NUMERICS["svr"]} | {k: getattr(static, k) for k in svr_fields}
 
 
 def make_run(static: Static, env: Env):

@@ -95,3 +95,20 @@ def test_float32_stays_accurate_on_converged_policies():
     _, _, d_ref, _ = reference.solve_creps_dual(R, phi, 0.5)
     assert float(info.kl) == pytest.approx(0.5, abs=2e-3)
     assert np.abs(np.asarray(sol.d, float) - d_ref).max() < 2e-3
+
+
+def test_updates_where_the_weights_collapse_reach_the_optimum():
+    """Twelve catapult updates (ε = 2, 11 Nyström features, 200 samples, float32) on
+    which the undamped Newton solver stalled after one step with the sample KL at
+    3.0–5.0 (tests/data/creps_dual_stalls.npz, found by scanning 200 random policies):
+    the damped solver must reach L-BFGS-B's dual value and the KL bound."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "creps_dual_stalls.npz")
+    for R, phi in zip(data["R"], data["phi"], strict=True):
+        _, info = jax.jit(creps.solve_dual)(
+            jnp.asarray(R), jnp.asarray(phi), jnp.ones(len(R), bool), 2.0
+        )
+        _, _, _, g_ref = reference.solve_creps_dual(R.astype(float), phi.astype(float), 2.0)
+        assert abs(float(info.kl) - 2.0) < 0.05, float(info.kl)
+        assert float(info.dual_value) - g_ref < 1e-3 * (1.0 + abs(g_ref))

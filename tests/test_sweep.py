@@ -58,6 +58,9 @@ def test_a_solver_change_invalidates_only_the_configurations_that_use_it(monkeyp
     monkeypatch.setitem(runner.NUMERICS, "svr", runner.NUMERICS["svr"] + 1)
     after = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
     assert before["creps"] == after["creps"] and before["acreps"] != after["acreps"]
+    monkeypatch.setitem(runner.NUMERICS, "creps", runner.NUMERICS["creps"] + 1)
+    again = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
+    assert all(again[m] != after[m] for m in again)  # every method solves the dual
 
 
 @pytest.mark.parametrize(
