@@ -7,6 +7,12 @@ import pytest
 
 from jcps import config, figures, results, sweep
 
+# Runs compiled for another batch shape (a device's shard) are vectorised differently
+# by XLA, so they agree to rounding, not bit for bit; the C-REPS dual keeps the best
+# of 80 trial points per Newton step, where a rounding difference can pick another of
+# two near-equal points (seen: 1e-8 relative in one of 30 test errors, float64).
+SHAPE_RTOL = 1e-6
+
 TINY = """
 [experiment]
 name = "tiny"
@@ -240,7 +246,7 @@ def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
     for name in ("creps__ue50.npz", "creps__ue100.npz"):
         a, b = results.load_npz(one / name), results.load_npz(tmp_path / "four" / name)
         for k in ("test_error", "W", "Sigma", "eta", "kl"):
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(a[k], b[k], rtol=SHAPE_RTOL, atol=1e-12)
 
 
 def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
@@ -312,4 +318,4 @@ def test_two_distributed_processes_equal_one_process(tiny, tmp_path):
     for name in ("creps__ue50.npz", "creps__ue100.npz"):
         a, b = results.load_npz(one / name), results.load_npz(out / name)
         for k in ("test_error", "W", "Sigma", "eta", "kl"):
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(a[k], b[k], rtol=SHAPE_RTOL, atol=1e-12)
