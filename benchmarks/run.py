@@ -141,18 +141,25 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
         s[:, :cap], y[:, :cap]
     )
 
-    def fit_pubsve(up, s_new, r_new, impl="auto"):
-        model, info = pubsve.incremental_fit(
-            up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps, impl
-        )
-        return model.lam, info.sweeps
+    def fit_pubsve(impl):
+        def fit(up, s_new, r_new):
+            model, info = pubsve.incremental_fit(
+                up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps, impl
+            )
+            return model.lam, info.sweeps
 
+        return fit
+
+    # Named, not "auto": JCPS_PUBSVE_IMPL must not change what a row measures. On a GPU
+    # "pubsve" is the Pallas kernel and "pubsve_xla" the loop; elsewhere only the loop.
+    gpu = jax.default_backend() == "gpu"
     pubsve_args = (carried, s[:, cap : cap + k], y[:, cap : cap + k])
-    cases = [("svr", fit_svr, (s, y, mask)), ("pubsve", fit_pubsve, pubsve_args)]
-    if jax.default_backend() == "gpu":  # "auto" is the Pallas kernel there: the XLA loop too
-        cases.append(
-            ("pubsve_xla", lambda *a: fit_pubsve(*a, impl="xla"), pubsve_args),
-        )
+    cases = [
+        ("svr", fit_svr, (s, y, mask)),
+        ("pubsve", fit_pubsve("pallas" if gpu else "xla"), pubsve_args),
+    ]
+    if gpu:
+        cases.append(("pubsve_xla", fit_pubsve("xla"), pubsve_args))
     out, results = {}, {}
     for name, fn, args in cases:
         compiled = jax.jit(jax.vmap(fn)).lower(*args).compile()

@@ -111,22 +111,36 @@ def fit(
     Q = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s) + 1.0 / H, 0.0)
     diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
     lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
-    if impl not in IMPLS:
-        raise ValueError(f"pubsve: impl must be one of {IMPLS}, got {impl!r}")
-    if impl == "auto":
-        impl = os.environ.get("JCPS_PUBSVE_IMPL", "")  # an override, e.g. "xla" on a GPU
-        if impl not in IMPLS[1:]:
-            impl = "pallas" if jax.default_backend() == "gpu" else "xla"
-    if impl == "pallas":
+    if _resolve(impl) == "pallas":
         from jcps import sor_pallas
 
         w = jnp.where(mask, omega / diag, 0.0)
         lam, k, change = sor_pallas.sor(Q, w, w * rs, lam, tol * scale, max_sweeps)
-        model = PubsveModel(
-            s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype)
-        )
-        info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
-        return model, info
+    else:
+        lam, k, change = _sor_xla(Q, rs, diag, mask, lam, omega, tol * scale, max_sweeps)
+    model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
+    info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
+    return model, info
+
+
+def _resolve(impl: str) -> str:
+    """ "auto" → ``JCPS_PUBSVE_IMPL`` if set, else "pallas" on a GPU, "xla" elsewhere."""
+    if impl not in IMPLS:
+        raise ValueError(f"pubsve: impl must be one of {IMPLS}, got {impl!r}")
+    if impl != "auto":
+        return impl
+    override = os.environ.get("JCPS_PUBSVE_IMPL")
+    if override is not None:
+        if override not in IMPLS[1:]:
+            raise ValueError(f"JCPS_PUBSVE_IMPL must be one of {IMPLS[1:]}, got {override!r}")
+        return override
+    return "pallas" if jax.default_backend() == "gpu" else "xla"
+
+
+def _sor_xla(Q, rs, diag, mask, lam, omega, tol_abs, max_sweeps: int):
+    """The SOR sweeps as a ``fori_loop`` of coordinate steps: (λ, sweeps, last change)."""
+    dtype = Q.dtype
+    n = Q.shape[0]
     Qlam = Q @ lam
 
     def coordinate(i, carry):
@@ -146,13 +160,11 @@ def fit(
 
     def not_done(carry):
         _, _, change, k = carry
-        return (k < max_sweeps) & (change > tol * scale)
+        return (k < max_sweeps) & (change > tol_abs)
 
     init = (lam, Qlam, jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
     lam, _, change, k = jax.lax.while_loop(not_done, sweep, init)
-    model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
-    info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
-    return model, info
+    return lam, k, change
 
 
 def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:

@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     # Every experiment's compilations go to one pool up front, so that later
     # experiments compile while earlier ones run (results do not depend on it).
-    pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(sys.maxsize))
+    n_configs = sum(len(e.methods) * len(e.update_every) for e in exps)
+    pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(n_configs))
     finishers = [sweep.start_experiment(e, root / e.name, resume=True, pool=pool) for e in exps]
     illustrations.write(root / "pubsve_toy")
     try:

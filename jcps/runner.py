@@ -580,13 +580,13 @@ def make_core(static: Static, env: Env) -> Core:
 # Bumped when a change of code alters a component's results; part of every sweep
 # configuration's hash that uses it, so that ``--resume`` reruns it instead of mixing.
 # svr 2: ADMM on the Nyström primal (was FISTA on the dual, 300 steps, 64 landmarks).
+# creps 2: damped Newton on the dual (version 1 stalled where the weights collapse).
 NUMERICS = {"svr": 2, "creps": 2}
 
 
 def numerics(static: Static) -> dict:
     """What a configuration's arrays depend on beyond its TOML: versions and defaults
-    of the components it uses. Every method solves the C-REPS dual; version 2 is the
-    damped Newton solver (version 1 stalled where the weights collapse)."""
+    of the components it uses (every method solves the C-REPS dual)."""
     out = {"creps": NUMERICS["creps"]}
     if static.method != "acreps":
         return out

@@ -69,9 +69,7 @@ def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
     from jcps import runner
 
     payload = exp.resolved() | {"method": method, "update_every": update_every}
-    extra = runner.numerics(exp.static(method, update_every))
-    if extra:  # only where it matters, so that earlier C-REPS results stay valid
-        payload["numerics"] = extra
+    payload["numerics"] = runner.numerics(exp.static(method, update_every))
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")
@@ -271,7 +269,6 @@ def start_experiment(
             )
             for h_chunk, k_chunk in inner:
                 outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
-            del compiled  # its device buffers and executable are not needed again
             final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
             t2 = time.perf_counter()
 

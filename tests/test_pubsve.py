@@ -179,3 +179,6 @@ def test_impl_override_from_the_environment(monkeypatch):
     monkeypatch.setenv("JCPS_PUBSVE_IMPL", "xla")
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
     assert calls == [1]
+    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "cuda")
+    with pytest.raises(ValueError, match="JCPS_PUBSVE_IMPL"):
+        pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
