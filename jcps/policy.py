@@ -61,6 +61,7 @@ def fit(
     old: PolicyState,
     ridge,
     covariance_mean: str = "old",
+    ridge_constant=1.0,
 ) -> PolicyState:
     """Weighted maximum likelihood with ridge (SPEC §1).
 
@@ -76,6 +77,8 @@ def fit(
         old: the policy that generated the samples.
         ridge: λ ≥ 0.
         covariance_mean: "old" or "new".
+        ridge_constant: the constant feature's (column 0) penalty is
+            ``ridge_constant · λ``; 0 leaves the intercept unpenalised.
 
     Returns:
         The new ``PolicyState``.
@@ -88,7 +91,8 @@ def fit(
     # would make Cholesky fail; a jitter of machine epsilon relative to its trace
     # keeps it factorable and changes nothing measurable.
     jitter = jnp.finfo(phi.dtype).eps * jnp.trace(A) / n_features
-    A = A + (ridge + jitter) * jnp.eye(n_features, dtype=phi.dtype)
+    penalty = jnp.full(n_features, ridge, phi.dtype).at[0].multiply(ridge_constant)
+    A = A + jnp.diag(penalty + jitter)
     B = (phi * d[:, None]).T @ theta
     cho = jax.scipy.linalg.cho_factor(A)
     W = jax.scipy.linalg.cho_solve(cho, B).T

@@ -129,6 +129,7 @@ class Hyper(NamedTuple):
 
     epsilon: Float[Array, ""] | float = 1.0  # KL bound ε
     ridge: Float[Array, ""] | float = 1e-4  # λ of the weighted fit
+    ridge_constant: Float[Array, ""] | float = 1.0  # λ's factor on the constant feature
     sigma0: Float[Array, ""] | float = 1.0  # initial exploration σ0
     eta_min: Float[Array, ""] | float = 1e-8
     tau: Float[Array, ""] | float = 10.0  # softmax temperature of aC-REPS's selection
@@ -145,6 +146,7 @@ class Hyper(NamedTuple):
 _HYPER_RULES = {
     "epsilon": (lambda v: v > 0, "> 0"),
     "ridge": (lambda v: v >= 0, ">= 0"),
+    "ridge_constant": (lambda v: v >= 0, ">= 0 (0: an unpenalised intercept)"),
     "sigma0": (lambda v: v > 0, "> 0"),
     "eta_min": (lambda v: v > 0, "> 0"),
     "tau": (lambda v: v >= 0, ">= 0"),
@@ -207,6 +209,11 @@ class Metrics(NamedTuple):
     pubsve_n_sv: Int[Array, " U"]
     pubsve_overflow: Int[Array, " U"]
     svr_kkt: Float[Array, " U"]
+    ess: Float[Array, " U"]  # effective sample size 1/Σd² of the update's weights
+    trace_sigma: Float[Array, " U"]  # trace of the policy's Σ after the update
+    arm_counts: Int[Array, "U K"]  # episodes per training context before each update
+    arm_rho: Float[Array, "U K"]  # their mean intrinsic reward ρ (K = 0: uniform contexts)
+    rho_positive: Float[Array, " U"]  # fraction of those episodes with ρ > 0
     final_context_errors: Float[Array, " T"]  # the final policy's error per test context
 
 
@@ -295,6 +302,12 @@ def make_core(static: Static, env: Env) -> Core:
         )
         ducb = bandit.DUCB(hyper.ducb_gamma, hyper.ducb_B, hyper.ducb_xi)
         train_contexts = svr.grid_landmarks(static.n_training_contexts, M, dtype)
+        n_arms = train_contexts.shape[0]
+        no_arms = dict(
+            arm_counts=jnp.zeros((0,), jnp.int32),
+            arm_rho=jnp.zeros((0,), dtype),
+            rho_positive=jnp.zeros((), dtype),
+        )
         phi_one = lambda s: features.apply(spec, fparams, s)  # noqa: E731
 
         def sample_batch(state: RunState, key):
@@ -318,6 +331,10 @@ def make_core(static: Static, env: Env) -> Core:
 
         def observe(state: RunState, b, arm, u, r):
             """The bandit's update with the episode's intrinsic reward ρ."""
+            return observe_rho(state, b, arm, u, r)[0]
+
+        def observe_rho(state: RunState, b, arm, u, r):
+            """``observe``, and the episode's ρ (recorded in the metrics)."""
             upper = state.models.upper if needs_upper else None
             fitted = jnp.any(upper.mask) if needs_upper else None  # ρ = 0 before the first fit
             if static.intrinsic_reward != "monotonic_progress":
@@ -329,7 +346,7 @@ def make_core(static: Static, env: Env) -> Core:
                 rho = jnp.zeros_like(r)
             ok = jnp.isfinite(r)
             rho = jnp.where(ok, rho, 0.0)
-            return bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan))
+            return bandit.update(b, arm, rho, ducb, jnp.where(ok, r, jnp.nan)), rho
 
         def sequential_episodes(state: RunState, key):
             """Episode by episode: the bandit picks each context (SPEC §6)."""
@@ -337,10 +354,23 @@ def make_core(static: Static, env: Env) -> Core:
             def episode(b, key_episode):
                 arm, u, theta = choose(state, b, key_episode)
                 r = env.reward_fn(raw(u), theta)
-                return observe(state, b, arm, u, r), (u, theta, r)
+                b, rho = observe_rho(state, b, arm, u, r)
+                return b, (u, theta, r, arm, rho)
 
-            b, (u, theta, r) = jax.lax.scan(episode, state.bandit, jax.random.split(key, ue))
-            return u, theta, r, b
+            b, (u, theta, r, arm, rho) = jax.lax.scan(
+                episode, state.bandit, jax.random.split(key, ue)
+            )
+            # Per training context: how often it was played and its mean ρ (Fig. 5's
+            # diagnostics: is the bandit steered by ρ or by its exploration bonus?).
+            hits = arm[:, None] == jnp.arange(n_arms, dtype=jnp.int32)
+            counts = jnp.sum(hits, axis=0).astype(jnp.int32)
+            rho_sum = jnp.sum(jnp.where(hits, rho[:, None], 0.0), axis=0)
+            stats = dict(
+                arm_counts=counts,
+                arm_rho=rho_sum / jnp.maximum(counts, 1).astype(dtype),
+                rho_positive=jnp.mean((rho > 0).astype(dtype)),
+            )
+            return u, theta, r, b, stats
 
         def learn(state: RunState, u, theta, r, bandit_state, key_select):
             """Store the batch, choose the training set, solve the dual, refit."""
@@ -370,7 +400,13 @@ def make_core(static: Static, env: Env) -> Core:
                 r_t, phi_t, mask, hyper.epsilon, hyper.eta_min, static.dual_iters
             )
             fitted = policy.fit(
-                phi_t, theta_t, sol.d, state.policy, hyper.ridge, static.covariance_mean
+                phi_t,
+                theta_t,
+                sol.d,
+                state.policy,
+                hyper.ridge,
+                static.covariance_mean,
+                hyper.ridge_constant,
             )
             # A failed update (non-finite fit) keeps the old policy and is counted.
             ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(
@@ -386,6 +422,8 @@ def make_core(static: Static, env: Env) -> Core:
                 dual_iters=info.n_iter,
                 n_nonfinite=jnp.sum(~jnp.isfinite(r)).astype(jnp.int32),
                 update_failed=~ok,
+                ess=1.0 / jnp.sum(sol.d**2),
+                trace_sigma=jnp.trace(new_policy.Sigma),
                 **extra,
             )
             return RunState(new_policy, h, state.feature_params, models, bandit_state), metrics
@@ -495,11 +533,12 @@ def make_core(static: Static, env: Env) -> Core:
                 a_all = jnp.concatenate([theta, test_actions(state.policy, fparams, k)])
                 r_all = jax.vmap(env.reward_fn)(s_all, a_all)
                 r, errors = r_all[:ue], k["test_v"] - r_all[ue:]
-                bandit_state = state.bandit
+                bandit_state, arm_stats = state.bandit, no_arms
             else:
-                u, theta, r, bandit_state = sequential_episodes(state, key_episodes)
+                u, theta, r, bandit_state, arm_stats = sequential_episodes(state, key_episodes)
                 errors = context_errors(state.policy, fparams, k)
             learned, metrics = learn(state, u, theta, r, bandit_state, key_select)
+            metrics = metrics | arm_stats
             state = jax.tree.map(lambda a, b: jnp.where(apply, a, b), learned, state)
             return state, metrics, errors
 

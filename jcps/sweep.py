@@ -29,24 +29,38 @@ import numpy as np
 from jcps import config, results
 
 
-def _git_commit() -> str:
+def _git(*args: str) -> str:
+    out = subprocess.run(
+        ["git", *args], capture_output=True, text=True, check=True, cwd=Path(__file__).parent
+    )
+    return out.stdout
+
+
+def git_provenance() -> dict:
+    """The code a sweep runs: commit, whether tracked files outside ``results/`` differ
+    from it, and the SHA-256 of that diff (results folders change while sweeps write
+    into them, so they do not count as a dirty tree).
+
+    Returns ``{"commit": ..., "dirty": bool, "diff_sha256": str | None, "dirty_files":
+    [...]}``; ``commit`` is "unknown" outside a git checkout.
+    """
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).parent,
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-        ).stdout.strip()
-        return out.stdout.strip() + ("-dirty" if dirty else "")
+        commit = _git("rev-parse", "HEAD").strip()
+        files = _git("diff", "HEAD", "--name-only", "--", ".", ":(exclude)results").split()
+        diff = _git("diff", "HEAD", "--", ".", ":(exclude)results") if files else ""
     except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+        return {"commit": "unknown", "dirty": None, "diff_sha256": None, "dirty_files": []}
+    return {
+        "commit": commit,
+        "dirty": bool(files),
+        "diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if files else None,
+        "dirty_files": files[:50],
+    }
+
+
+def _git_commit(git: dict) -> str:
+    """The manifest's one-line form: the commit, "-dirty" where code differed from it."""
+    return git["commit"] + ("-dirty" if git["dirty"] else "")
 
 
 def _versions() -> dict[str, str]:
@@ -170,9 +184,11 @@ def start_experiment(
         return multihost_utils.process_allgather(tree, tiled=True)
 
     manifest_path = out / "manifest.json"
+    git = git_provenance()
     manifest = {
         "config": exp.resolved(),
-        "git_commit": _git_commit(),
+        "git_commit": _git_commit(git),
+        "git": git,
         "versions": _versions(),
         "device": {
             "platform": devices[0].platform,
@@ -296,6 +312,8 @@ def start_experiment(
                 "run_time_s": t2 - t1,
                 "episodes_per_s": n_eps / (t2 - t1),
                 "n_runs_total": batch,
+                "numerics": runner.numerics(static),  # solver versions (runner.NUMERICS)
+                "config_hash": digest,
             }
             bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
             bar.update()

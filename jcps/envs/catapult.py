@@ -87,12 +87,13 @@ def trajectory_height(a, x):
     return x * jnp.tan(theta) - GRAVITY * x**2 / (2 * v**2 * cos**2)
 
 
-def reward(s, a):
-    """r = −|s − x_h| − 0.5 v for one raw context [1] and action [2]."""
+def reward(s, a, velocity_penalty=VELOCITY_PENALTY):
+    """r = −|s − x_h| − 0.5 v for one raw context [1] and action [2] (the paper's
+    penalty 0.5 on v; the authors' library defaults to 0.1)."""
     finite = jnp.all(jnp.isfinite(a))
     a_safe = jnp.where(finite, a, jnp.zeros_like(a))
     v = jnp.clip(a_safe[1], *V_RANGE)
-    r = -jnp.abs(s[0] - hit_point(a_safe)) - VELOCITY_PENALTY * v
+    r = -jnp.abs(s[0] - hit_point(a_safe)) - velocity_penalty * v
     return jnp.where(finite, r, PENALTY)
 
 
@@ -114,7 +115,9 @@ def shoot(s, a) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def best_rewards(n_test: int = 51) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def best_rewards(
+    n_test: int = 51, velocity_penalty: float = VELOCITY_PENALTY
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """V(s) = max_a r(a, s) on the test contexts. Returns (contexts, V, best actions).
 
     A dense action grid (1441 × 401), then a pattern search from the 16 best grid
@@ -122,6 +125,7 @@ def best_rewards(n_test: int = 51) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     shrinking 4× a round. r is discontinuous in a (shots that clear a hill top), and
     its optimum often lies on the thin ridge x_h(a) = s, hence many starting points.
     """
+    r_fn = functools.partial(reward, velocity_penalty=velocity_penalty)
     s = np.linspace(*CONTEXT_RANGE, n_test)
     lo = np.array([THETA_RANGE[0], V_RANGE[0]])
     hi = np.array([THETA_RANGE[1], V_RANGE[1]])
@@ -129,14 +133,14 @@ def best_rewards(n_test: int = 51) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     vv = np.linspace(*V_RANGE, 401)
     grid = jnp.asarray(np.stack(np.meshgrid(th, vv, indexing="ij"), -1).reshape(-1, 2))
     # The grid is an argument, not a closure constant: XLA would constant-fold it.
-    top = jax.vmap(lambda c, g: jax.lax.top_k(jax.vmap(reward, (None, 0))(c, g), 16), (0, None))
+    top = jax.vmap(lambda c, g: jax.lax.top_k(jax.vmap(r_fn, (None, 0))(c, g), 16), (0, None))
     r_top, i_top = jax.jit(top)(jnp.asarray(s[:, None]), grid)
     cand = np.asarray(grid)[np.asarray(i_top)]  # [T, 16, 2]
     value = np.asarray(r_top)
     cell = np.array([th[1] - th[0], vv[1] - vv[0]])
     offsets = np.stack(np.meshgrid(np.linspace(-1, 1, 21), np.linspace(-1, 1, 21)), -1)
     offsets = offsets.reshape(-1, 2)
-    local = jax.jit(jax.vmap(jax.vmap(jax.vmap(reward, (None, 0)), (None, 0)), (0, 0)))
+    local = jax.jit(jax.vmap(jax.vmap(jax.vmap(r_fn, (None, 0)), (None, 0)), (0, 0)))
     for _ in range(8):
         trial = np.clip(cand[:, :, None, :] + offsets * cell, lo, hi)  # [T, 16, 441, 2]
         rt = np.asarray(local(jnp.asarray(s[:, None]), jnp.asarray(trial)))
@@ -173,9 +177,13 @@ def figure_data() -> dict[str, dict[str, np.ndarray]]:
     }
 
 
-def make(n_test: int = 51) -> Env:
-    """The catapult as an ``Env`` (51 evenly spaced test contexts)."""
-    s, value, _ = best_rewards(n_test)
+def make(n_test: int = 51, velocity_penalty: float = VELOCITY_PENALTY) -> Env:
+    """The catapult as an ``Env`` (51 evenly spaced test contexts); ``velocity_penalty``
+    is the weight of v in the reward (the test error's V(s) uses the same one)."""
+    if not (isinstance(velocity_penalty, int | float) and 0 <= velocity_penalty < np.inf):
+        raise ValueError(f"velocity_penalty must be a finite number >= 0, got {velocity_penalty!r}")
+    velocity_penalty = float(velocity_penalty)
+    s, value, _ = best_rewards(n_test, velocity_penalty)
     return Env(
         name="catapult",
         context_low=np.array([CONTEXT_RANGE[0]]),
@@ -185,7 +193,7 @@ def make(n_test: int = 51) -> Env:
         initial_mean=np.array([np.pi / 4, 7.5]),
         test_contexts=s[:, None],
         test_optimum=value,
-        reward_fn=reward,
+        reward_fn=functools.partial(reward, velocity_penalty=velocity_penalty),
         params=None,
         figure_data=figure_data,
     )
