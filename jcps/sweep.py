@@ -37,17 +37,24 @@ def _git(*args: str) -> str:
 
 
 def git_provenance() -> dict:
-    """The code a sweep runs: commit, whether tracked files outside ``results/`` differ
-    from it, and the SHA-256 of that diff (results folders change while sweeps write
-    into them, so they do not count as a dirty tree).
+    """The code a sweep runs: commit, whether files outside ``results/`` differ from it
+    (changed tracked files and untracked, not ignored ones), and the SHA-256 of that
+    diff (results folders change while sweeps write into them: they do not count).
 
     Returns ``{"commit": ..., "dirty": bool, "diff_sha256": str | None, "dirty_files":
     [...]}``; ``commit`` is "unknown" outside a git checkout.
     """
     try:
-        commit = _git("rev-parse", "HEAD").strip()
-        files = _git("diff", "HEAD", "--name-only", "--", ".", ":(exclude)results").split()
-        diff = _git("diff", "HEAD", "--", ".", ":(exclude)results") if files else ""
+        top = _git("rev-parse", "--show-toplevel").strip()
+        commit = _git("-C", top, "rev-parse", "HEAD").strip()
+        outside = ("--", ".", ":(exclude)results")
+        files = _git("-C", top, "diff", "HEAD", "--name-only", *outside).split()
+        untracked = _git("-C", top, "ls-files", "--others", "--exclude-standard", *outside)
+        untracked = untracked.split()
+        diff = _git("-C", top, "diff", "HEAD", *outside) if files else ""
+        for name in untracked:  # new files count too: their names and contents
+            diff += f"\n{name}\n" + hashlib.sha256((Path(top) / name).read_bytes()).hexdigest()
+        files += untracked
     except (OSError, subprocess.CalledProcessError):
         return {"commit": "unknown", "dirty": None, "diff_sha256": None, "dirty_files": []}
     return {
@@ -196,6 +203,10 @@ def start_experiment(
             "count": n_dev,
             "processes": jax.process_count(),
             "host": platform.node(),
+        },
+        # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
+        "env_params": {
+            k: v for k, v in (env.params or {}).items() if isinstance(v, str | int | float | bool)
         },
         "configurations": {},
     }
