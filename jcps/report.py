@@ -807,6 +807,7 @@ FIG5_STUDIES = {
     "fig5_best_reward": "monotonic progress over the best reward so far (no PUBSVE)",
     "fig5_penalty01": "velocity penalty 0.1 (the authors' library)",
     "fig5_gamma": "PUBSVE kernel width γ (0: the rule 10·d̄)",
+    "fig5_bonus": "D-UCB's reward bound B (its exploration bonus ∝ B)",
 }
 
 
@@ -818,11 +819,12 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
         if comp is None:
             continue
         for pt in comp["points"]:
-            extra = {k: v for k, v in pt.items() if k == "gamma"}
+            extra = {k: v for k, v in pt.items() if k in ("gamma", "ducb_B")}
+            label = {"gamma": "γ", "ducb_B": "B"}
             rows.append(
                 {
                     "study": name,
-                    "variant": what + (f", γ = {extra['gamma']:g}" if extra else ""),
+                    "variant": what + "".join(f", {label[k]} = {v:g}" for k, v in extra.items()),
                     "n": comp["n"],
                     "final_active": pt["final"][0],
                     "final_round_robin": pt["final"][1],

@@ -46,7 +46,7 @@ def tiny(tmp_path):
 
 
 def test_every_experiment_file_parses():
-    for path in sorted((config.Path(__file__).parent.parent / "experiments").glob("*.toml")):
+    for path in sorted((config.Path(__file__).parent.parent / "experiments").rglob("*.toml")):
         for profile in (None, "quick", "paper"):
             config.load(path, profile=profile)
 

@@ -1,0 +1,161 @@
+"""The reproduction report: verdict rules on planted differences, its statistics
+recomputed independently from the committed arrays, and no JAX."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from jcps import report, results
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "results" / "paper"
+
+
+def write_folder(folder, env, methods, ues, eps, errors, contexts=None, context_errors=None):
+    """A results folder in the sweep's format, from ``errors(method, ue, j) -> [R, T]``."""
+    n_runs = errors(methods[0], ues[0], 0).shape[0]
+    n_episodes = 1000
+    manifest = {
+        "config": {
+            "name": folder.name,
+            "env": env,
+            "methods": methods,
+            "n_runs": n_runs,
+            "n_episodes": n_episodes,
+            "chosen_at": 500,
+            "dtype": "float32",
+            "grid": {"update_every": ues, "epsilon": eps},
+            "profile": "test",
+            "paper_scale": False,
+        },
+        "git_commit": "0" * 40,
+        "configurations": {},
+    }
+    for m in methods:
+        for ue in ues:
+            err = np.stack([errors(m, ue, j) for j in range(len(eps))])
+            arrays = {
+                "test_error": err,
+                "episodes": np.arange(err.shape[-1]) * (n_episodes // (err.shape[-1] - 1)),
+                "epsilon": np.asarray(eps, float),
+            }
+            if context_errors is not None:
+                arrays["final_context_errors"] = np.stack(
+                    [context_errors(m, j) for j in range(len(eps))]
+                )
+            results.save_npz(folder / results.config_file(m, ue), **arrays)
+            manifest["configurations"][results.config_file(m, ue)] = {"device": "test"}
+    if contexts is not None:
+        results.save_npz(folder / "test_contexts.npz", s=contexts[:, None], V=0 * contexts)
+    results.save_json(folder / "manifest.json", manifest)
+
+
+def catapult_like(tmp_path, shift):
+    """aC-REPS = C-REPS + shift[ue][ε] + noise, on 30 paired runs."""
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.5, 1.5, (30, 11)) * np.linspace(2, 1, 11)
+
+    def errors(m, ue, j):
+        noise = np.random.default_rng(ue * 10 + j).normal(0, 0.02, base.shape)
+        return base + noise + (shift[ue][j] if m == "acreps" else 0.0)
+
+    write_folder(
+        tmp_path / "catapult", "catapult", ["creps", "acreps"], [100, 200], [1.0, 2.0], errors
+    )
+    return report.Experiment(tmp_path / "catapult")
+
+
+def test_wilcoxon_tables_find_planted_differences(tmp_path):
+    exp = catapult_like(tmp_path, {100: [-0.3, 0.0], 200: [0.3, -0.3]})
+    tables = report.wilcoxon_tables(exp)
+    for name in ("final", "chosen_at", "last_2000"):
+        assert report.marks(tables[name]) == "+o−+", name
+    assert report.fig3_claims(tmp_path)[0]["verdict"] == report.NOT_REPRODUCED
+
+
+def test_an_all_better_table_is_reproduced(tmp_path):
+    catapult_like(tmp_path, {100: [-0.3, -0.3], 200: [-0.3, -0.3]})
+    assert report.fig3_claims(tmp_path)[0]["verdict"] == report.REPRODUCED
+
+
+@pytest.mark.parametrize("gain, verdict", [(0.3, report.REPRODUCED), (0.0, report.NOT_REPRODUCED)])
+def test_fig5_verdict_follows_a_planted_gain_behind_the_hill(tmp_path, gain, verdict):
+    s = np.linspace(2, 10, 51)
+    hill = (s >= 5) & (s <= 7)
+    base = np.random.default_rng(0).uniform(0.2, 1.2, (100, 51))
+
+    def context_errors(m, j):
+        noise = np.random.default_rng(7 if m.endswith("active") else 8).normal(0, 0.05, base.shape)
+        return base + noise - (gain * hill if m.endswith("active") else 0.0)
+
+    def errors(m, ue, j):
+        return np.repeat(context_errors(m, j).mean(1, keepdims=True), 6, axis=1)
+
+    write_folder(
+        tmp_path / "catapult_active",
+        "catapult",
+        ["creps+round_robin", "creps+active"],
+        [200],
+        [2.0],
+        errors,
+        contexts=s,
+        context_errors=context_errors,
+    )
+    claims = {c["id"]: c for c in report.fig5_claims(tmp_path, None)}
+    assert claims["fig5_hill"]["verdict"] == verdict
+
+
+def test_select_picks_the_planted_best_and_breaks_ties_by_area():
+    rng = np.random.default_rng(0)
+    ep = np.arange(11) * 100
+    slow = np.tile(np.geomspace(1, 1e-3, 11), (40, 1)) * rng.uniform(0.9, 1.1, (40, 1))
+    fast = slow.copy()
+    fast[:, 1:6] /= 100  # the same end, lower errors sooner
+    worse = slow * 10
+    sel = results.select([(worse, ep), (slow, ep), (fast, ep)], 1000)
+    assert not sel["tied"][0] and sel["tied"][1] and sel["tied"][2]
+    assert sel["pick"] == 2
+    assert results.pick_stability([(worse, ep), (slow, ep), (fast, ep)], 1000, 20, 50) == 1.0
+
+
+def test_divergence_counts_runs_that_reach_the_optimum_and_rise_again():
+    err = np.array([[1, 1e-3, 0.5, 1e-3], [1, 1e-3, 1e-3, 1e-3], [1, 0.05, 0.5, 0.5]])
+    assert report.diverged(err).tolist() == [True, False, False]
+
+
+@pytest.mark.skipif(not (PAPER / "catapult" / "manifest.json").exists(), reason="no results")
+def test_report_statistics_agree_with_an_independent_recomputation():
+    rep = report.build(PAPER)
+    # Fig. 3(b), final episode: SciPy on the raw arrays, cell by cell.
+    for row in rep["tables"]["catapult_wilcoxon"]["final"]:
+        ue, e = row["update_every"], row["epsilon"]
+        a = np.load(PAPER / "catapult" / f"acreps__ue{ue}.npz")
+        c = np.load(PAPER / "catapult" / f"creps__ue{ue}.npz")
+        j = int(np.flatnonzero(a["epsilon"] == e)[0])
+        x, y = a["test_error"][j, :, -1], c["test_error"][j, :, -1]
+        assert row["p_value"] == pytest.approx(stats.wilcoxon(x, y).pvalue, rel=1e-12)
+        assert row["acreps_median"] == pytest.approx(float(np.median(x)), rel=1e-12)
+    # The selection table's medians at the chosen episode.
+    for row in rep["tables"]["catapult_selection"]:
+        arr = np.load(PAPER / "catapult" / f"{row['method']}__ue{row['update_every']}.npz")
+        j = int(np.flatnonzero(arr["epsilon"] == row["epsilon"])[0])
+        i = int(np.flatnonzero(arr["episodes"] <= 7500)[-1])
+        assert row["chosen_median"] == pytest.approx(float(np.median(arr["test_error"][j, :, i])))
+    # Fig. 5: final means and the paired test.
+    if (PAPER / "catapult_active" / "manifest.json").exists():
+        act = np.load(PAPER / "catapult_active" / "creps+active__ue200.npz")["test_error"][0, :, -1]
+        rr = np.load(PAPER / "catapult_active" / "creps+round_robin__ue200.npz")["test_error"][
+            0, :, -1
+        ]
+        long = next(c for c in rep["claims"] if c["id"] == "fig5_long")
+        assert f"active {act.mean():.3f}" in long["statistic"]
+        assert f"p = {stats.wilcoxon(act, rr).pvalue:.2g}" in long["test"]
+
+
+def test_report_does_not_import_jax():
+    code = "import sys, jcps.report; assert 'jax' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
