@@ -67,7 +67,19 @@ def _scale_note(manifest: dict) -> str:
     done = len(manifest.get("configurations", {}))
     if done < expected:
         note += f"\nincomplete grid: {done} of {expected} (method, update_every) configurations"
-    return note
+    return note + "\n" + _provenance_note(manifest)
+
+
+def _provenance_note(manifest: dict) -> str:
+    """Simulator, solver versions and commit, from the manifest (never assumed)."""
+    p = results.provenance(manifest)
+    parts = []
+    if p["simulator"]:
+        parts.append(f"simulator {p['simulator']}")
+    parts.append("solvers " + "; ".join(p["solvers"]))
+    tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
+    parts.append(f"commit {str(p['commit'])[:8]} ({tree})")
+    return ", ".join(parts)
 
 
 def landscape(folder: Path, out: Path, stem: str) -> list[Path]:
@@ -129,7 +141,9 @@ def learning_curves(
         ax.set_yscale("log")
     ax.set_xlabel("episodes")
     ax.set_ylabel("test error  V(s) − r(π(s), s)" + ("  (floored at 1e-9)" if logy else ""))
-    ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=8)
+    chosen = manifest["config"]["chosen_at"]
+    title += f": each method's pick at episode {chosen:,} (CI ties broken by log-area)"
+    ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=7)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both", lw=0.4)
     return _save(fig, out, stem)
@@ -197,31 +211,19 @@ def terrain(folder: Path, out: Path, stem: str) -> list[Path]:
 
 def wilcoxon_table(folder: Path, out: Path, stem: str) -> list[Path]:
     """Fig. 3(b): paired Wilcoxon signed-rank tests (same seeds) of aC-REPS against
-    C-REPS on the final test error, per configuration: + better, o n.s., − worse."""
-    manifest, runs = results.load_runs(folder)
-    ues = manifest["config"]["grid"]["update_every"]
-    eps = manifest["config"]["grid"]["epsilon"]
-    rows, table = [], np.full((len(ues), len(eps)), "", dtype=object)
-    for i, ue in enumerate(ues):
-        if ("creps", ue) not in runs or ("acreps", ue) not in runs:
-            continue
-        c, a = runs[("creps", ue)], runs[("acreps", ue)]
-        for j, e in enumerate(eps):
-            x, y = a["test_error"][j, :, -1], c["test_error"][j, :, -1]
-            p = stats.wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
-            better = np.median(x - y) < 0
-            mark = "o" if p >= 0.05 else ("+" if better else "−")
-            table[i, j] = mark
-            rows.append(
-                {
-                    "update_every": ue,
-                    "epsilon": e,
-                    "p_value": p,
-                    "result": mark,
-                    "acreps_median": float(np.median(x)),
-                    "creps_median": float(np.median(y)),
-                }
-            )
+    C-REPS per configuration: + better, o n.s., − worse. The figure shows the test on
+    the final error; the CSV also holds it at chosen_at and over the last 2,000
+    episodes (``jcps.report.wilcoxon_tables``)."""
+    from jcps import report
+
+    exp = report.Experiment(folder)
+    tables = report.wilcoxon_tables(exp)
+    ues = exp.cfg["grid"]["update_every"]
+    eps = exp.cfg["grid"]["epsilon"]
+    table = np.full((len(ues), len(eps)), "", dtype=object)
+    for r in tables["final"]:
+        table[ues.index(r["update_every"]), eps.index(r["epsilon"])] = r["result"]
+    rows = [{"at": name, **r} for name, t in tables.items() for r in t]
     results.save_csv(Path(out) / f"{stem}.csv", rows)
     fig, ax = plt.subplots(figsize=(3.4, 1.4))
     ax.axis("off")
@@ -233,7 +235,18 @@ def wilcoxon_table(folder: Path, out: Path, stem: str) -> list[Path]:
         cellLoc="center",
     )
     tab.scale(1, 1.3)
-    ax.set_title(f"aC-REPS vs C-REPS (Wilcoxon, p < 0.05)\n{_scale_note(manifest)}", fontsize=7)
+    others = ", ".join(
+        f"{name.replace('_', ' ')}: "
+        + " / ".join(
+            report.marks([r for r in tables[name] if r["update_every"] == ue]) for ue in ues
+        )
+        for name in ("chosen_at", "last_2000")
+    )
+    ax.set_title(
+        f"aC-REPS vs C-REPS (Wilcoxon, p < 0.05) at the final episode\n({others})\n"
+        f"{_scale_note(exp.manifest)}",
+        fontsize=7,
+    )
     return [*_save(fig, out, stem), Path(out) / f"{stem}.csv"]
 
 
@@ -344,7 +357,7 @@ def draw_all(results_root: Path, out: Path) -> list[Path]:
             throw,
             out,
             "fig4b_arm_learning_curves",
-            "Ball throwing (6-DOF arm, MJX)",
+            "Ball throwing (6-DOF arm)",
             best_run=True,
         )
     active = results_root / "catapult_active"

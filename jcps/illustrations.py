@@ -66,6 +66,8 @@ def pubsve_iterations(
             f"k{k}_forgotten_s": seen_s[: len(forgotten)][forgotten],
             f"k{k}_forgotten_r": seen_r[: len(forgotten)][forgotten],
             f"k{k}_upper": np.asarray(pubsve.predict(model, g)),
+            # V̂ on this fit's own training data (the report checks V̂ ≥ r there)
+            f"k{k}_upper_train": np.asarray(pubsve.predict(model, jnp.asarray(train_s[:, None]))),
             f"k{k}_level": np.asarray(svr.predict(level, g)),
             f"k{k}_gamma": np.array(gamma),
         }

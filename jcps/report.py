@@ -143,68 +143,7 @@ class Experiment:
         return f"{row['method']} (" + ", ".join(parts) + ")"
 
     def provenance(self) -> dict:
-        return provenance(self.manifest)
-
-
-def provenance(manifest: dict) -> dict:
-    """Where the arrays come from: profile, scale, machine, versions, solvers, commit."""
-    cfg = manifest["config"]
-    git = manifest.get("git")
-    commit = manifest.get("git_commit", "unknown")
-    if git is None:  # manifests before the "git" record: the commit line only
-        git = {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty")}
-    confs = manifest.get("configurations", {})
-    n_expected = len(cfg["methods"]) * len(cfg["grid"]["update_every"])
-    numerics = {}
-    for name, entry in confs.items():
-        numerics[name] = entry.get("numerics")
-    solvers = sorted(
-        {
-            ", ".join(f"{k} {v}" for k, v in n.items() if k in ("creps", "svr"))
-            for n in numerics.values()
-            if n
-        }
-    )
-    devices = sorted({str(e.get("device", "unknown")) for e in confs.values()})
-    versions = manifest.get("versions", {})
-    env_params = manifest.get("env_params", {})
-    simulator = env_params.get("simulator")
-    if simulator is None and cfg["env"] == "arm":
-        simulator = "unrecorded (mjx on GPUs, c on CPUs by default)"
-    return {
-        "profile": cfg["profile"],
-        "paper_scale": bool(cfg.get("paper_scale")),
-        "n_runs": cfg["n_runs"],
-        "n_episodes": cfg["n_episodes"],
-        "dtype": cfg.get("dtype"),
-        "devices": devices,
-        "device_count": manifest.get("device", {}).get("count"),
-        "versions": {k: versions[k] for k in ("jax", "mujoco", "mujoco-mjx") if k in versions},
-        "simulator": simulator,
-        "solvers": solvers or ["unrecorded"],
-        "solvers_complete": bool(numerics) and all(numerics.values()),
-        "commit": git.get("commit"),
-        "dirty": git.get("dirty"),
-        "diff_sha256": git.get("diff_sha256"),
-        "configurations": f"{len(confs)} of {n_expected}",
-    }
-
-
-def provenance_line(p: dict) -> str:
-    scale = "paper scale" if p["paper_scale"] else f"reduced '{p['profile']}' profile"
-    tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
-    if p.get("diff_sha256"):
-        tree += f", diff sha256 {p['diff_sha256'][:12]}"
-    parts = [
-        f"{scale}, {p['n_runs']} runs × {p['n_episodes']:,} episodes, {p['dtype']}",
-        ", ".join(p["devices"]),
-        ", ".join(f"{k} {v}" for k, v in p["versions"].items()),
-    ]
-    if p["simulator"]:
-        parts.append(f"simulator {p['simulator']}")
-    parts.append("solvers " + "; ".join(p["solvers"]))
-    parts.append(f"commit {str(p['commit'])[:10]} ({tree})")
-    return "; ".join(parts)
+        return results.provenance(self.manifest)
 
 
 def claim(figure, key, paper, statistic, test, n, configuration, source, verdict, rule):
@@ -730,7 +669,7 @@ def active_comparison(folder: Path) -> dict | None:
             counts = act["arm_counts"][g].sum(axis=(0, 1))  # [K]
             point["arm_share"] = (counts / counts.sum()).tolist()
         out["points"].append(point)
-    out["provenance"] = provenance(manifest)
+    out["provenance"] = results.provenance(manifest)
     return out
 
 
@@ -834,7 +773,7 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
                     "hill_p": pt["regions"]["[5, 7]"][2],
                     "rho_positive": pt.get("rho_positive"),
                     "arm_share": pt.get("arm_share"),
-                    "source": provenance_line(comp["provenance"]),
+                    "source": results.provenance_line(comp["provenance"]),
                 }
             )
     return rows
@@ -905,10 +844,10 @@ def build(root: Path, studies: Path | None = None) -> dict:
     sources = {}
     for name in ("rastrigin", "catapult", "arm", "catapult_active"):
         if (root / name / "manifest.json").exists():
-            sources[name] = provenance(results.load_json(root / name / "manifest.json"))
+            sources[name] = results.provenance(results.load_json(root / name / "manifest.json"))
     if studies is not None:
         for f in sorted(studies.glob("*/manifest.json")):
-            sources[f"studies/{f.parent.name}"] = provenance(results.load_json(f))
+            sources[f"studies/{f.parent.name}"] = results.provenance(results.load_json(f))
     tables = {}
     if (root / "catapult" / "manifest.json").exists():
         tables["catapult_wilcoxon"] = wilcoxon_tables(Experiment(root / "catapult"))
@@ -960,7 +899,7 @@ def markdown(rep: dict) -> str:
     lines += ["", "## Provenance", ""]
     lines += _md_table(
         ["results", "where they come from"],
-        [[k, provenance_line(v)] for k, v in rep["sources"].items()],
+        [[k, results.provenance_line(v)] for k, v in rep["sources"].items()],
     )
     t = rep["tables"]
     if "catapult_wilcoxon" in t:

@@ -5,7 +5,9 @@ figure says so); ``--profile paper`` is the paper's scale, for a GPU. Finished
 configurations are skipped (``--resume`` semantics), so an interrupted
 reproduction continues where it stopped. Every experiment's compilations are
 submitted at the start, to one pool of threads, and run while earlier experiments
-run.
+run. The run ends with the reproduction report (``jcps.report``): ``RESULTS/report.md``
+and ``report.json``. ``--studies`` also runs the studies of ``experiments/studies``
+(the experiments behind the report's explanations) into ``RESULTS/studies``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from jcps import config, figures, illustrations, sweep
+from jcps import config, figures, illustrations, report, sweep
 
 EXPERIMENTS = ("rastrigin", "catapult", "arm", "catapult_active")
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,12 +30,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", default=None, help="results root (default results/PROFILE)")
     parser.add_argument("--experiments", default=str(ROOT / "experiments"))
     parser.add_argument("--only", nargs="*", default=list(EXPERIMENTS), help="a subset")
+    parser.add_argument(
+        "--studies", action="store_true", help="also run experiments/studies/*.toml"
+    )
     args = parser.parse_args(argv)
     root = Path(args.results or f"results/{args.profile}")
-    exps = []
+    exps, outs = [], []
     try:  # validate every file before running any
         for name in args.only:
             exps.append(config.load(Path(args.experiments) / f"{name}.toml", profile=args.profile))
+            outs.append(root / exps[-1].name)
+        if args.studies:
+            for path in sorted((Path(args.experiments) / "studies").glob("*.toml")):
+                exps.append(config.load(path, profile=args.profile))
+                outs.append(root / "studies" / exps[-1].name)
     except config.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -42,7 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     # experiments compile while earlier ones run (results do not depend on it).
     n_configs = sum(len(e.methods) * len(e.update_every) for e in exps)
     pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(n_configs))
-    finishers = [sweep.start_experiment(e, root / e.name, resume=True, pool=pool) for e in exps]
+    finishers = [
+        sweep.start_experiment(e, out, resume=True, pool=pool)
+        for e, out in zip(exps, outs, strict=True)
+    ]
     illustrations.write(root / "pubsve_toy")
     try:
         for exp, finish in zip(exps, finishers, strict=True):
@@ -53,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         pool.shutdown(wait=False, cancel_futures=True)
     made = figures.draw_all(root, root / "figures")
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
+    md, _ = report.write(root)
+    print(f"report: {md}")
     return 0
 
 

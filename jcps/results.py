@@ -222,3 +222,64 @@ def summarise(manifest: dict, runs: dict) -> list[dict]:
 def best_configuration(rows: list[dict], method: str) -> dict:
     """The row of ``method`` that the selection protocol picks (``select``)."""
     return next(r for r in rows if r["method"] == method and r["best"])
+
+
+def provenance(manifest: dict) -> dict:
+    """Where the arrays come from: profile, scale, machine, versions, solvers, commit."""
+    cfg = manifest["config"]
+    git = manifest.get("git")
+    commit = manifest.get("git_commit", "unknown")
+    if git is None:  # manifests before the "git" record: the commit line only
+        git = {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty")}
+    confs = manifest.get("configurations", {})
+    n_expected = len(cfg["methods"]) * len(cfg["grid"]["update_every"])
+    numerics = {}
+    for name, entry in confs.items():
+        numerics[name] = entry.get("numerics")
+    solvers = sorted(
+        {
+            ", ".join(f"{k} {v}" for k, v in n.items() if k in ("creps", "svr"))
+            for n in numerics.values()
+            if n
+        }
+    )
+    devices = sorted({str(e.get("device", "unknown")) for e in confs.values()})
+    versions = manifest.get("versions", {})
+    env_params = manifest.get("env_params", {})
+    simulator = env_params.get("simulator")
+    if simulator is None and cfg["env"] == "arm":
+        simulator = "unrecorded (mjx on GPUs, c on CPUs by default)"
+    return {
+        "profile": cfg["profile"],
+        "paper_scale": bool(cfg.get("paper_scale")),
+        "n_runs": cfg["n_runs"],
+        "n_episodes": cfg["n_episodes"],
+        "dtype": cfg.get("dtype"),
+        "devices": devices,
+        "device_count": manifest.get("device", {}).get("count"),
+        "versions": {k: versions[k] for k in ("jax", "mujoco", "mujoco-mjx") if k in versions},
+        "simulator": simulator,
+        "solvers": solvers or ["unrecorded"],
+        "solvers_complete": bool(numerics) and all(numerics.values()),
+        "commit": git.get("commit"),
+        "dirty": git.get("dirty"),
+        "diff_sha256": git.get("diff_sha256"),
+        "configurations": f"{len(confs)} of {n_expected}",
+    }
+
+
+def provenance_line(p: dict) -> str:
+    scale = "paper scale" if p["paper_scale"] else f"reduced '{p['profile']}' profile"
+    tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
+    if p.get("diff_sha256"):
+        tree += f", diff sha256 {p['diff_sha256'][:12]}"
+    parts = [
+        f"{scale}, {p['n_runs']} runs × {p['n_episodes']:,} episodes, {p['dtype']}",
+        ", ".join(p["devices"]),
+        ", ".join(f"{k} {v}" for k, v in p["versions"].items()),
+    ]
+    if p["simulator"]:
+        parts.append(f"simulator {p['simulator']}")
+    parts.append("solvers " + "; ".join(p["solvers"]))
+    parts.append(f"commit {str(p['commit'])[:10]} ({tree})")
+    return "; ".join(parts)
