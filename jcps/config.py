@@ -163,13 +163,13 @@ def _section(data: dict, where: str, schema: dict[str, type] | None) -> dict:
     return out
 
 
-def _env_parameters(name: str) -> set[str]:
-    """Keyword arguments the benchmark's ``make`` accepts."""
+def _env_parameters(name: str) -> dict[str, Any]:
+    """Keyword arguments the benchmark's ``make`` accepts, with their defaults."""
     import importlib
     import inspect
 
     module = importlib.import_module(f"jcps.envs.{name}")
-    return set(inspect.signature(module.make).parameters)
+    return {k: p.default for k, p in inspect.signature(module.make).parameters.items()}
 
 
 def context_dims(name: str, env_kwargs: dict) -> int:
@@ -202,7 +202,16 @@ def load(path: str | Path, profile: str | None = None, **overrides) -> Experimen
         raise ConfigError(f"experiment file {path} does not exist") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from None
-    return parse(data, profile=profile, source=str(path), **overrides)
+    experiment = parse(data, profile=profile, source=str(path), **overrides)
+    # Every other profile of the file is checked too: a bad [profile.paper] value
+    # should not wait for the day someone runs it.
+    for other in data.get("profile", {}) if isinstance(data.get("profile"), dict) else ():
+        if other != profile:
+            try:
+                parse(data, profile=other, source=str(path))
+            except ConfigError as err:
+                raise ConfigError(f"[profile.{other}]: {err}") from None
+    return experiment
 
 
 def parse(data: dict, profile: str | None = None, source: str = "<toml>", **overrides):
@@ -232,7 +241,16 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         raise ConfigError(f"[experiment] env: unknown environment {exp['env']!r}; {ENV_NAMES}")
     methods = tuple(exp.get("methods", ["creps"]))
     for m in methods:
-        method, _, selection = m.partition("+")
+        if not isinstance(m, str):
+            raise ConfigError(f"[experiment] methods: {m!r} is not a method name (a string)")
+        if len(set(methods)) != len(methods):
+            raise ConfigError(f"[experiment] methods: {m!r} is listed twice in {list(methods)}")
+        method, plus, selection = m.partition("+")
+        if plus and not selection:
+            raise ConfigError(
+                f"[experiment] methods: {m!r} names no context selection after '+'; "
+                f"one of {runner.CONTEXT_SELECTIONS}"
+            )
         if method not in runner.METHODS:
             raise ConfigError(f"[experiment] methods: unknown method {m!r}; {runner.METHODS}")
         if selection and selection not in runner.CONTEXT_SELECTIONS:
@@ -245,6 +263,10 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
     for key in ("n_runs", "n_episodes"):
         if exp[key] < 1:
             raise ConfigError(f"[experiment] {key} must be >= 1, got {exp[key]}")
+    if exp.get("max_batch", 0) < 0:
+        raise ConfigError(
+            f"[experiment] max_batch must be >= 0 (0: all runs at once), got {exp['max_batch']}"
+        )
     chosen_at = exp.get("chosen_at", exp["n_episodes"])
     if not 0 < chosen_at <= exp["n_episodes"]:
         raise ConfigError(
@@ -260,11 +282,15 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         raise ConfigError(f"{source}: [features] name is required; one of {FEATURE_NAMES}")
     env_kwargs = _section(data, "env", None)
     known_env = _env_parameters(exp["env"])
-    for key in env_kwargs:
+    for key, value in env_kwargs.items():
         if key not in known_env:
             raise ConfigError(
                 f"unknown key [env] {key} for {exp['env']}; known keys: {sorted(known_env)}"
             )
+        default = known_env[key]
+        if isinstance(default, int | float | str) and not isinstance(default, bool):
+            kind = float if isinstance(default, float) else type(default)
+            env_kwargs[key] = _check_type("env", key, value, kind)
     n_context_dims = context_dims(exp["env"], env_kwargs)
     try:
         spec = FeatureSpec(n_context_dims=n_context_dims, **feats)
@@ -297,6 +323,11 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         _check_type("grid", "update_every", ue, int)
         if ue < 1:
             raise ConfigError(f"[grid] update_every must be >= 1, got {ue}")
+        if exp["n_episodes"] % ue:
+            raise ConfigError(
+                f"[experiment] n_episodes = {exp['n_episodes']} is not a multiple of "
+                f"[grid] update_every = {ue}: a run updates after every {ue} episodes"
+            )
     # Traced values: validate every grid point now (runner.check_hyper names the key).
     for point in [{}] + [
         dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())

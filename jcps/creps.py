@@ -106,16 +106,24 @@ def solve_dual(
     # the dual; it removes the context-dependent part of the rewards, which a
     # converging policy makes much larger than the exploration-induced part, so the
     # float32 softmax sees the part that matters. Then standardise (η, ν scale).
+    # First a power of two near the largest |R| divides everything: exact in floating
+    # point (results are bit for bit those without it), and no square overflows
+    # (rewards of 1e20 in float32 would: e² > 3.4e38).
     R_m = jnp.where(mask, R, 0.0)
+    r_max = jnp.max(jnp.abs(R_m))
+    pow2 = jnp.where(
+        jnp.isfinite(r_max) & (r_max > 0), jnp.ldexp(jnp.ones((), dtype), jnp.frexp(r_max)[1]), 1.0
+    )
+    R_m = R_m / pow2
     m = jnp.sum(R_m) / n
-    c = psi.T @ jnp.where(mask, R - m, 0.0) / n
-    e = jnp.where(mask, R - m - psi @ c, 0.0)
+    c = psi.T @ jnp.where(mask, R_m - m, 0.0) / n
+    e = jnp.where(mask, R_m - m - psi @ c, 0.0)
     e_std = jnp.sqrt(jnp.sum(e**2) / n)
     # Rewards that the features explain exactly: any η gives uniform weights.
-    tiny = 1e-12 * (1.0 + jnp.max(jnp.abs(R_m)))
-    scale = jnp.where(e_std > tiny, e_std, 1.0)
+    tiny = 1e-12 * (1.0 / pow2 + jnp.max(jnp.abs(R_m)))
+    scale = jnp.where(e_std > tiny, e_std, 1.0 / pow2)
     Rz = e / scale
-    eta_lo = eta_min / scale
+    eta_lo = eta_min / pow2 / scale
 
     def objective(x):
         return dual(eta_lo + jnp.exp(x[0]), x[1:], Rz, psi, mask, epsilon)
@@ -169,9 +177,10 @@ def solve_dual(
         x_new = jnp.where(moved, trial[k], x)
         return x_new, moved
 
-    x0 = jnp.concatenate(
-        [jnp.log(jnp.asarray([ETA_START], dtype) - eta_lo), jnp.zeros(psi.shape[1], dtype)]
-    )
+    # η = η_lo + eᵗ starts at ETA_START, or at 2 η_lo where the bound lies above it
+    # (rewards whose spread is below η_min: the start was log of a negative number).
+    t0 = jnp.log(jnp.maximum(ETA_START - eta_lo, eta_lo))
+    x0 = jnp.concatenate([t0[None], jnp.zeros(psi.shape[1], dtype)])
     x, moved = jax.lax.scan(newton, x0, None, length=n_iter)
 
     eta_z = eta_lo + jnp.exp(x[0])
@@ -185,9 +194,9 @@ def solve_dual(
     d = weights(eta_z, nu_z, Rz, psi, mask)
     kl = jnp.sum(jnp.where(d > 0, d * jnp.log(jnp.where(d > 0, n * d, 1.0)), 0.0))
     # Back to the rewards' units: Φν = ψ(c + scale ν'), with Φ = U S Vᵀ and ψ = U √n.
-    eta = eta_z * scale
+    eta = eta_z * scale * pow2
     coef = jnp.where(keep, (c + scale * nu_z) * jnp.sqrt(n) / jnp.where(keep, S, 1.0), 0.0)
-    nu = Vt.T @ coef
+    nu = (Vt.T @ coef) * pow2
     info = DualInfo(
         residual=residual,
         n_iter=jnp.sum(moved).astype(dtype),

@@ -27,17 +27,16 @@ state is as it was, so one bad reading does not lose the run. ``save`` and
 
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import features, policy, runner
+from jcps import features, policy, results, runner
 from jcps.envs.base import Env
 from jcps.features import FeatureSpec
 
@@ -51,9 +50,19 @@ def _vector(name: str, value, n: int | None = None) -> np.ndarray:
     if a.ndim != 1 or (n is not None and a.shape[0] != n):
         want = f"[{n}]" if n is not None else "a 1-D array"
         raise ValueError(f"{name} must have shape {want}, got {np.shape(value)}")
+    if a.shape[0] == 0:
+        raise ValueError(f"{name} is empty: the box needs at least one dimension")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got {a.tolist()}")
     return a
+
+
+def _one_context(env: Env, context) -> np.ndarray:
+    """One raw context [M], checked against the box; more rows are an error."""
+    s = env.check_contexts(context)
+    if s.shape[0] != 1:
+        raise ValueError(f"one context at a time: got {s.shape[0]} rows {s.tolist()}")
+    return s[0]
 
 
 class Learner:
@@ -111,6 +120,11 @@ class Learner:
         for name, v in (("update_every", update_every), ("max_episodes", max_episodes)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if max_episodes % update_every:
+            raise ValueError(
+                f"max_episodes = {max_episodes} is not a multiple of update_every = "
+                f"{update_every}: the learner updates after every {update_every} episodes"
+            )
         hyper = hyper or {}
         hyper_dict = hyper._asdict() if isinstance(hyper, runner.Hyper) else dict(hyper)
         unknown = set(hyper_dict) - set(runner.Hyper._fields)
@@ -178,24 +192,33 @@ class Learner:
         return policy.sample(key, state.policy, phi, lo, hi)
 
     def _new_batch(self):
+        self.__dict__.update(self._next_batch(self._state, self._i))
+
+    def _next_batch(self, state, i) -> dict:
+        """The attributes of a fresh batch after ``i`` updates (assigned at once by the
+        caller, so that an interrupt leaves either the old batch or the new one)."""
         ue = self.static.update_every
         M, N = self._env.n_context_dims, self._env.n_action_dims
         dtype = np.dtype(jnp.result_type(float))
-        self._u = np.zeros((ue, M), dtype)
-        self._theta = np.zeros((ue, N), dtype)
-        self._r = np.zeros(ue, dtype)
-        self._arms = np.zeros(ue, np.int32)
-        self._asked = self._told = 0
-        self._bandit = self._state.bandit
-        self._drawn = None
-        if self._i < self.static.n_updates:
-            key = self._update_keys[self._i]
+        new = dict(
+            _u=np.zeros((ue, M), dtype),
+            _theta=np.zeros((ue, N), dtype),
+            _r=np.zeros(ue, dtype),
+            _arms=np.zeros(ue, np.int32),
+            _asked=0,
+            _told=0,
+            _bandit=state.bandit,
+            _drawn=None,
+        )
+        if i < self.static.n_updates:
+            key = self._update_keys[i]
             if self.static.context_selection == "uniform":
-                u, theta, self._key_select = self._sample_batch(self.hyper, self._state, key)
-                self._drawn = (np.asarray(u), np.asarray(theta))
+                u, theta, new["_key_select"] = self._sample_batch(self.hyper, state, key)
+                new["_drawn"] = (np.asarray(u), np.asarray(theta))
             else:
-                key_episodes, self._key_select = jax.random.split(key)
-                self._episode_keys = jax.random.split(key_episodes, ue)
+                key_episodes, new["_key_select"] = jax.random.split(key)
+                new["_episode_keys"] = jax.random.split(key_episodes, ue)
+        return new
 
     def _raw(self, u):
         return self._env.context_low + u * (self._env.context_high - self._env.context_low)
@@ -216,7 +239,7 @@ class Learner:
 
     def mean(self, context) -> np.ndarray:
         """The deterministic policy's parameters W φ(s) for one raw context."""
-        s = self._env.check_contexts(context)[0]
+        s = _one_context(self._env, context)
         u = jnp.asarray(self._env.normalise(s), jnp.result_type(float))
         phi = features.apply(self.static.features, self._state.feature_params, u)
         lo, hi = self._env.action_low, self._env.action_high
@@ -255,7 +278,7 @@ class Learner:
         elif context is None:
             u, theta = self._drawn[0][j], self._drawn[1][j]
         else:
-            s = self._env.check_contexts(context)[0]
+            s = _one_context(self._env, context)
             dtype = jnp.result_type(float)
             u = np.asarray(self._env.normalise(s), dtype)
             key = jax.random.fold_in(self._key_select, 1 + j)
@@ -273,45 +296,46 @@ class Learner:
         """
         if self._told >= self._asked:
             raise ValueError("tell() without a matching ask(): every reward needs its ask()")
-        r = np.asarray(reward, dtype=float)
-        if r.shape not in ((), (1,)):
-            raise ValueError(f"a reward must be one number, got shape {r.shape}")
-        r = float(r.reshape(()))
-        if not math.isfinite(r):
-            raise ValueError(f"reward {r} is not finite; the learner's state is unchanged")
+        r = _reward_value(reward, self._r.dtype)
         j = self._told
         if context is not None:
-            s = self._env.check_contexts(context)[0]
+            s = _one_context(self._env, context)
             if not np.allclose(s, self._raw(self._u[j].astype(float)), rtol=1e-6, atol=1e-9):
                 raise ValueError(
                     f"tell() got context {s.tolist()} but the episode was asked for "
                     f"{self._raw(self._u[j].astype(float)).tolist()}"
                 )
+        # A transaction: everything is computed first and assigned at the end, so an
+        # exception (Ctrl-C, out of memory) in the update leaves the learner as it was.
+        bandit = self._bandit
         if self.static.context_selection != "uniform":
-            self._bandit = self._observe(
+            bandit = self._observe(
                 self.hyper,
                 self._state,
-                self._bandit,
+                bandit,
                 jnp.int32(self._arms[j]),
                 jnp.asarray(self._u[j]),
                 jnp.asarray(r, self._r.dtype),
             )
-        self._r[j] = r
-        self._told += 1
-        if self._told < self.static.update_every:
+        r_batch = self._r.copy()
+        r_batch[j] = r
+        if j + 1 < self.static.update_every:
+            self.__dict__.update(_r=r_batch, _told=j + 1, _bandit=bandit)
             return None
-        self._state, metrics = self._learn(
+        state, metrics = self._learn(
             self.hyper,
             self._state,
             jnp.asarray(self._u),
             jnp.asarray(self._theta),
-            jnp.asarray(self._r),
-            self._bandit,
+            jnp.asarray(r_batch),
+            bandit,
             self._key_select,
         )
-        self._i += 1
-        self._new_batch()
-        return {k: np.asarray(v).item() for k, v in metrics.items()}
+        metrics = {k: np.asarray(v).item() for k, v in metrics.items()}  # waits for it
+        jax.block_until_ready(state)
+        nxt = self._next_batch(state, self._i + 1)
+        self.__dict__.update(_state=state, _i=self._i + 1, **nxt)
+        return metrics
 
     # -------------------------------------------------------------- save / load
     def _arrays(self) -> dict[str, np.ndarray]:
@@ -333,29 +357,41 @@ class Learner:
         meta = dict(
             format=FORMAT, config=self.config, i=self._i, asked=self._asked, told=self._told
         )
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
-        os.close(fd)
-        try:
-            np.savez(tmp, meta=np.asarray(json.dumps(meta)), **arrays)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        buf = io.BytesIO()
+        np.savez(buf, meta=np.asarray(json.dumps(meta)), **arrays)
+        results.atomic_write_bytes(path, buf.getvalue())  # a kill leaves no *.npz behind
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Learner:
         """A learner that continues exactly where the saved one stopped."""
-        with np.load(path) as f:
-            meta = json.loads(str(f["meta"]))
-            if meta.get("format") != FORMAT:
-                raise ValueError(f"{path}: not a jcps learner file ({meta.get('format')!r})")
-            arrays = {k: f[k] for k in f.files if k != "meta"}
+        try:
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as f:
+                meta = json.loads(str(f["meta"]))
+                arrays = {k: f[k] for k in f.files if k != "meta"}
+        except FileNotFoundError:
+            raise
+        except Exception as err:  # truncated, not a zip, no meta: one clear error
+            raise ValueError(f"{path} is not a readable jcps learner file: {err!r}") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a jcps learner file ({meta!r:.80})")
+        # The policy and the batch must be finite (the bandit's "no reward yet" is NaN).
+        bad = [k for k in ("u", "theta", "r") if not np.all(np.isfinite(arrays.get(k, 0.0)))]
+        if bad:
+            raise ValueError(f"{path}: non-finite values in {bad}: the file was altered")
+        ue = meta["config"]["update_every"]
+        if not (0 <= meta["told"] <= meta["asked"] <= ue) or meta["i"] < 0:
+            raise ValueError(
+                f"{path}: inconsistent counters (asked {meta['asked']}, told {meta['told']}, "
+                f"updates {meta['i']}, update_every {ue})"
+            )
         self = cls(**meta["config"])
         leaves, treedef = jax.tree.flatten(self._state)
         self._state = jax.tree.unflatten(
             treedef, [jnp.asarray(arrays[f"state_{i}"]) for i in range(len(leaves))]
         )
+        if not all(np.all(np.isfinite(np.asarray(x))) for x in self._state.policy):
+            raise ValueError(f"{path}: the policy (W, Σ) is not finite: the file was altered")
         self._update_keys = jax.random.wrap_key_data(jnp.asarray(arrays["update_keys"]))
         self._i = meta["i"]
         self._new_batch()  # the batch's keys; then the saved episodes of the batch
@@ -370,3 +406,26 @@ class Learner:
         self._r, self._arms = arrays["r"].copy(), arrays["arms"].copy()
         self._asked, self._told = meta["asked"], meta["told"]
         return self
+
+
+def _reward_value(reward, dtype) -> float:
+    """One finite real number that ``dtype`` can hold, or a ValueError naming it."""
+    try:
+        r = np.asarray(reward)
+    except Exception:
+        raise ValueError(f"a reward must be a real number, got {reward!r}") from None
+    if r.dtype.kind not in "iuf":  # "1.5", True, None, complex: not a reward
+        raise ValueError(
+            f"a reward must be a real number, got {reward!r} ({type(reward).__name__})"
+        )
+    if r.shape not in ((), (1,)):
+        raise ValueError(f"a reward must be one number, got shape {r.shape}")
+    r = float(r.reshape(()))
+    if not math.isfinite(r):
+        raise ValueError(f"reward {r} is not finite; the learner's state is unchanged")
+    if abs(r) > float(np.finfo(dtype).max):
+        raise ValueError(
+            f"reward {r:g} overflows the learner's {np.dtype(dtype).name} (largest "
+            f"{np.finfo(dtype).max:g}); rescale the rewards or enable float64"
+        )
+    return r

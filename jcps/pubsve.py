@@ -59,6 +59,9 @@ class PubsveInfo(NamedTuple):
     max_change: Float[Array, ""]  # largest |Δλ_i| of the last sweep
     n_sv: Int[Array, ""]  # support vectors (λ > 0)
     overflow: Int[Array, ""]  # support vectors dropped for lack of capacity
+    # max_i (r_i − V̂(s_i)) / range(r) over the training set, ≥ 0: how far the bound
+    # undercuts its own data when the sweep budget ends before the tolerance
+    violation: Float[Array, ""] | float = 0.0
 
 
 def kernel_width(s: Float[Array, "n M"], mask: Bool[Array, " n"]):
@@ -119,7 +122,15 @@ def fit(
     else:
         lam, k, change = _sor_xla(Q, rs, diag, mask, lam, omega, tol * scale, max_sweeps)
     model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
-    info = PubsveInfo(k, change, jnp.sum(lam > 0).astype(jnp.int32), jnp.zeros((), jnp.int32))
+    # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (SPEC §3)
+    violation = jnp.max(jnp.where(mask, rs - Q @ lam, 0.0)) / scale
+    info = PubsveInfo(
+        k,
+        change,
+        jnp.sum(lam > 0).astype(jnp.int32),
+        jnp.zeros((), jnp.int32),
+        jnp.maximum(violation, 0.0),
+    )
     return model, info
 
 

@@ -37,6 +37,9 @@ from jcps.envs.base import Env
 from jcps.features import FeatureSpec
 
 METHODS = ("creps", "acreps")
+# The automatic SVR landmark grid grows as 8^M; above this a run's (L+1)² Cholesky
+# factor alone passes 67 MB (M = 5 would need 4.3 GB per run): ask for a number.
+MAX_AUTO_LANDMARKS = 4096
 CONTEXT_SELECTIONS = ("uniform", "active", "round_robin")
 
 
@@ -89,6 +92,7 @@ class Static:
     def __post_init__(self):
         ints = ("n_updates", "update_every", "n_samples_per_update", "dual_iters")
         ints += ("pubsve_capacity", "pubsve_max_sweeps", "svr_max_samples", "svr_iters")
+        ints += ("n_training_contexts",)
         if not isinstance(self.svr_landmarks, int) or self.svr_landmarks < -1:
             raise ValueError(
                 f"svr_landmarks must be an integer >= 0, or -1 (automatic), "
@@ -98,6 +102,18 @@ class Static:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        tol = self.pubsve_tol
+        if isinstance(tol, bool) or not isinstance(tol, int | float) or not 0 < tol < math.inf:
+            raise ValueError(f"pubsve_tol must be a finite number > 0, got {tol!r}")
+        if self.method == "acreps" and self.svr_landmarks == -1:
+            n_landmarks = svr.default_landmarks(self.features.n_context_dims)
+            if n_landmarks > MAX_AUTO_LANDMARKS:
+                raise ValueError(
+                    f"aC-REPS on {self.features.n_context_dims}-D contexts would use "
+                    f"8^{self.features.n_context_dims} = {n_landmarks} SVR landmarks (a "
+                    f"{(n_landmarks + 1) ** 2 * 4 / 1e9:.1f} GB factor per run); set "
+                    f"svr_landmarks <= {MAX_AUTO_LANDMARKS} explicitly"
+                )
         if self.context_selection not in CONTEXT_SELECTIONS:
             raise ValueError(
                 f"unknown context_selection {self.context_selection!r}; "
@@ -147,7 +163,8 @@ _HYPER_RULES = {
     "epsilon": (lambda v: v > 0, "> 0"),
     "ridge": (lambda v: v >= 0, ">= 0"),
     "ridge_constant": (lambda v: v >= 0, ">= 0 (0: an unpenalised intercept)"),
-    "sigma0": (lambda v: v > 0, "> 0"),
+    # σ0² must be a normal float32 (Σ0 = σ0² I): below ~1e-19 it underflows to 0.
+    "sigma0": (lambda v: v >= 1e-15, ">= 1e-15 (σ0² underflows float32 below ~1e-19)"),
     "eta_min": (lambda v: v > 0, "> 0"),
     "tau": (lambda v: v >= 0, ">= 0"),
     "H": (lambda v: v > 0, "> 0"),
@@ -208,6 +225,7 @@ class Metrics(NamedTuple):
     pubsve_sweeps: Int[Array, " U"]  # aC-REPS only (zeros for C-REPS)
     pubsve_n_sv: Int[Array, " U"]
     pubsve_overflow: Int[Array, " U"]
+    pubsve_violation: Float[Array, " U"]  # max (r_i − V̂(s_i)) / range(r) on its data
     svr_kkt: Float[Array, " U"]
     ess: Float[Array, " U"]  # effective sample size 1/Σd² of the update's weights
     trace_sigma: Float[Array, " U"]  # trace of the policy's Σ after the update
@@ -432,6 +450,7 @@ def make_core(static: Static, env: Env) -> Core:
             pubsve_sweeps=jnp.zeros((), jnp.int32),
             pubsve_n_sv=jnp.zeros((), jnp.int32),
             pubsve_overflow=jnp.zeros((), jnp.int32),
+            pubsve_violation=jnp.zeros((), dtype),
             svr_kkt=jnp.zeros((), dtype),
         )
 
@@ -460,6 +479,7 @@ def make_core(static: Static, env: Env) -> Core:
                 pubsve_sweeps=p_info.sweeps,
                 pubsve_n_sv=p_info.n_sv,
                 pubsve_overflow=p_info.overflow,
+                pubsve_violation=p_info.violation,
             )
             return upper, gamma, extra
 

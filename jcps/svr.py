@@ -133,8 +133,14 @@ def fit(
     """
     dtype = y.dtype
     n = jnp.maximum(jnp.sum(mask), 1).astype(dtype)
-    y_mean = jnp.sum(jnp.where(mask, y, 0.0)) / n
-    y_std = jnp.sqrt(jnp.sum(jnp.where(mask, (y - y_mean) ** 2, 0.0)) / n)
+    # Sums in units of a power of two near max |y|: exact (the same bits as without),
+    # and the squares of rewards near 1e20 cannot overflow float32.
+    y_max = jnp.max(jnp.where(mask, jnp.abs(y), 0.0))
+    p2 = jnp.where(
+        jnp.isfinite(y_max) & (y_max > 0), jnp.ldexp(jnp.ones((), dtype), jnp.frexp(y_max)[1]), 1.0
+    )
+    y_mean = jnp.sum(jnp.where(mask, y / p2, 0.0)) / n * p2
+    y_std = jnp.sqrt(jnp.sum(jnp.where(mask, ((y - y_mean) / p2) ** 2, 0.0)) / n) * p2
     y_scale = jnp.where(y_std > 1e-12 * (1 + jnp.abs(y_mean)), y_std, 1.0)
     z = jnp.where(mask, (y - y_mean) / y_scale, 0.0)
     C = jnp.asarray(C, dtype)

@@ -19,6 +19,7 @@ import platform
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from importlib import metadata
@@ -85,16 +86,32 @@ def compile_workers(n_configs: int) -> int:
     return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
 
 
-def _config_hash(exp: config.Experiment, method: str, update_every: int) -> str:
-    """What determines one configuration's arrays (not the profile's name)."""
+def _config_hash(exp: config.Experiment, method: str, update_every: int, n_devices: int = 1) -> str:
+    """What determines one configuration's arrays (not the profile's name): the
+    resolved config (dtype included), the solvers' versions and, where it is not 1, the
+    device count (float32 runs vectorised for other shard shapes differ by rounding,
+    which chaotic learning runs amplify; single-device hashes predate this key)."""
     from jcps import runner
 
     payload = exp.resolved() | {"method": method, "update_every": update_every}
     payload["numerics"] = runner.numerics(exp.static(method, update_every))
+    if n_devices != 1:
+        payload["n_devices"] = n_devices
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_writable(out: Path) -> None:
+    """Create ``out`` and write a probe file there, or raise ValueError naming it (before
+    anything is compiled: a sweep must not find this out after its first result)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        results.atomic_write_bytes(out / ".write-probe", b"")
+        (out / ".write-probe").unlink()
+    except OSError as err:
+        raise ValueError(f"results folder {out} is not writable: {err}") from None
 
 
 def run_experiment(
@@ -136,7 +153,7 @@ def start_experiment(
     from jcps import envs, runner
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable(out)
     for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
         stale.unlink()
     env = envs.make(exp.env, **exp.env_kwargs)
@@ -206,12 +223,23 @@ def start_experiment(
         },
         # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
         "env_params": {
-            k: v for k, v in (env.params or {}).items() if isinstance(v, str | int | float | bool)
+            k: v
+            for k, v in (env.params if isinstance(env.params, dict) else {}).items()
+            if isinstance(v, str | int | float | bool)
         },
         "configurations": {},
     }
+    earlier = {}
     if resume and manifest_path.exists():
-        earlier = results.load_json(manifest_path)
+        try:
+            earlier = results.load_json(manifest_path)
+        except (OSError, ValueError) as err:  # cut short or corrupted: rebuild it
+            warnings.warn(
+                f"{manifest_path} is unreadable ({err}); rebuilding it from the "
+                "configuration files",
+                stacklevel=2,
+            )
+    if earlier:
         manifest["configurations"] = earlier.get("configurations", {})
         if "last_sweep" in earlier:  # kept until a sweep here runs something
             manifest["last_sweep"] = earlier["last_sweep"]
@@ -221,12 +249,25 @@ def start_experiment(
     todo = []  # the configurations still to run, in order
     for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
         name = results.config_file(method, ue)
-        digest = _config_hash(exp, method, ue)
+        digest = _config_hash(exp, method, ue, n_dev)
         path = out / name
         if resume and path.exists():
-            stored = results.load_npz(path).get("config_hash")
-            if stored is not None and str(stored) == digest:
+            try:
+                stored = results.load_npz(path)
+            except Exception as err:  # a truncated or corrupted file: compute it again
+                warnings.warn(f"{path} is unreadable ({err}); recomputing it", stacklevel=2)
+                stored = {}
+            if str(stored.get("config_hash")) == digest:
+                if name not in manifest["configurations"] and "manifest_entry" in stored:
+                    # killed between the file and the manifest: the file carries its entry
+                    manifest["configurations"][name] = json.loads(str(stored["manifest_entry"]))
                 continue
+            if str(stored.get("config_hash")) == _config_hash(exp, method, ue, 1) and n_dev > 1:
+                raise ValueError(
+                    f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
+                    "float32 runs differ between shard shapes, so resuming would mix "
+                    "them; use another --out, or delete the file to recompute it"
+                )
         todo.append((method, ue, name, digest, path))
     n_skipped = len(exp.methods) * len(exp.update_every) - len(todo)
 
@@ -311,13 +352,12 @@ def start_experiment(
                 "config_hash": np.array(digest),
             }
             arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
-            if writer:
-                results.save_npz(path, **arrays)
             n_eps = batch * static.n_episodes
-            manifest["configurations"][name] = {
+            entry = {
                 "method": method,
                 "update_every": ue,
                 "device": devices[0].device_kind,
+                "device_count": n_dev,
                 "compile_time_s": t_compile,  # its own compilation (in parallel with others)
                 "compile_wait_s": t1 - t0,  # what the sweep waited for it
                 "run_time_s": t2 - t1,
@@ -326,6 +366,12 @@ def start_experiment(
                 "numerics": runner.numerics(static),  # solver versions (runner.NUMERICS)
                 "config_hash": digest,
             }
+            # The file carries its own manifest entry: a kill between the two writes
+            # loses nothing (resume takes the entry back from the file).
+            arrays["manifest_entry"] = np.array(json.dumps(entry))
+            if writer:
+                results.save_npz(path, **arrays)
+            manifest["configurations"][name] = entry
             bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
             bar.update()
             if writer:
@@ -425,7 +471,17 @@ def main(argv: list[str] | None = None) -> int:
             num_processes=args.num_processes,
             process_id=args.process_id,
         )
-    run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
+    try:
+        run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        # Compilations still running in the pool's threads would keep the process
+        # alive until they finish; every finished configuration is already on disk.
+        print(f"\ninterrupted: finished configurations are in {out} (--resume)", file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(130)
     return 0
 
 

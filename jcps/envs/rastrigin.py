@@ -109,6 +109,9 @@ def make(
     seed: int = 0, n_context_dims: int = 1, n_action_dims: int = 1, n_test: int | None = None
 ) -> Env:
     """The contextual Rastrigin as an ``Env`` (test grid: 51 points in 1-D, 11^M else)."""
+    for name, v in (("n_context_dims", n_context_dims), ("n_action_dims", n_action_dims)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"rastrigin: {name} must be an integer >= 1, got {v!r}")
     params = make_params(seed, n_context_dims, n_action_dims)
 
     def reward_fn(s, a):  # the parameters follow the caller's dtype
