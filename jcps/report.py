@@ -884,7 +884,14 @@ def markdown(rep: dict) -> str:
     lines += _md_table(
         ["figure", "claim (the paper's words)", "statistic", "test", "n", "verdict"],
         [
-            [c["figure"], c["paper"], c["statistic"], c["test"], c["n"], f"**{c['verdict']}**"]
+            [
+                f'<a id="{c["id"]}"></a>{c["figure"]}',
+                c["paper"],
+                c["statistic"],
+                c["test"],
+                c["n"],
+                f"**{c['verdict']}**",
+            ]
             for c in rep["claims"]
         ],
     )
