@@ -514,7 +514,51 @@ def _good_table(table: list[dict]) -> bool:
     return bool(m) and "−" not in m and 2 * m.count("+") >= len(m)
 
 
-def fig3_claims(root: Path) -> list[dict]:
+def replicate_marks(exp: Experiment, studies: Path | None) -> str | None:
+    """The same seeds and settings rerun in another sweep (the catapult_ridge study
+    holds ridge 1e-4, σ0 = 2 at update every 200 in a batch of 900 runs instead of 250):
+    float32 rounding differs with the batch shape, runs diverge from the first update,
+    and a mark near p = 0.05 can flip. Returns the two sets of marks side by side."""
+    if studies is None or not (studies / "catapult_ridge" / "manifest.json").exists():
+        return None
+    hyper = exp.cfg.get("hyper", {})
+    rep = Experiment(studies / "catapult_ridge")
+    same = [
+        r
+        for r in rep.method_rows("acreps")
+        if r["ridge"] == hyper.get("ridge")
+        and r["ridge_constant"] == 1.0
+        and r["sigma0"] == hyper.get("sigma0")
+    ]
+    if not same:
+        return None
+    eps = sorted(r["epsilon"] for r in same)
+    mine, theirs = wilcoxon_tables(exp), wilcoxon_tables(rep)
+    out = []
+    for name in mine:
+        pick = lambda t, keep: "".join(  # noqa: E731
+            r["result"]
+            for r in sorted(t, key=lambda r: r["epsilon"])
+            if r["update_every"] == 200 and r["epsilon"] in eps and keep(r)
+        )
+        a = pick(mine[name], lambda r: True)
+        b = pick(
+            theirs[name],
+            lambda r: (
+                r["ridge"] == hyper.get("ridge")
+                and r["ridge_constant"] == 1.0
+                and r["sigma0"] == hyper.get("sigma0")
+            ),
+        )
+        out.append(f"{name} `{a}` vs `{b}`")
+    eps_text = ", ".join(f"{e:g}" for e in eps)
+    return (
+        f"rerun of update every 200, ε ∈ {{{eps_text}}} in another batch shape "
+        "(study catapult_ridge, same seeds): " + "; ".join(out)
+    )
+
+
+def fig3_claims(root: Path, studies: Path | None = None) -> list[dict]:
     words_b = "aC-REPS is more robust with respect to the configuration: Wilcoxon "
     words_b += "signed-rank tests (Fig. 3b) show it better or not significantly different"
     words_c = "the best C-REPS configuration has some runs that do not improve beyond "
@@ -530,6 +574,9 @@ def fig3_claims(root: Path) -> list[dict]:
     counts = {name: {s: marks(t).count(s) for s in "+o−"} for name, t in tables.items()}
     stat = "; ".join(f"{name}: {c['+']} +, {c['o']} o, {c['−']} −" for name, c in counts.items())
     n_cells = len(tables["final"])
+    replicate = replicate_marks(exp, studies)
+    if replicate:
+        stat += "; " + replicate
     out = [
         claim(
             "Fig. 3b",
@@ -839,7 +886,7 @@ def build(root: Path, studies: Path | None = None) -> dict:
     root = Path(root)
     if studies is None and (root / "studies").is_dir():
         studies = root / "studies"
-    claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root)
+    claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root, studies)
     claims += fig4_claims(root) + fig5_claims(root, studies)
     sources = {}
     for name in ("rastrigin", "catapult", "arm", "catapult_active"):
