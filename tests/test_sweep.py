@@ -141,7 +141,8 @@ def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
     assert (out / "creps__ue50.npz").stat().st_mtime_ns == stamp
     after = results.load_npz(out / "creps__ue100.npz")
     for k in before:
-        np.testing.assert_array_equal(before[k], after[k])
+        if k != "manifest_entry":  # its times differ; the arrays must not
+            np.testing.assert_array_equal(before[k], after[k])
 
     made = figures.draw_all(tmp_path / "res", tmp_path / "figs")
     names = {p.name for p in made}
@@ -273,7 +274,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
     for name in ("creps__ue50.npz", "creps__ue100.npz"):
         a, b = results.load_npz(whole / name), results.load_npz(out / name)
         assert set(a) == set(b)
-        for k in a:
+        for k in set(a) - {"manifest_entry"}:  # the entry holds times
             np.testing.assert_array_equal(a[k], b[k])
 
 
