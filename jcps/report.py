@@ -449,8 +449,18 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
             by_ridge.setdefault(key, [0, 0])
             by_ridge[key][0] += r["diverged"]
             by_ridge[key][1] += r["n_runs"]
-        stat += "; study rastrigin_ridge (diverged runs / runs over the grid): " + ", ".join(
-            f"{m} ridge {ridge:g}: {d}/{n}" for (m, ridge), (d, n) in sorted(by_ridge.items())
+        main_ridge = exp.cfg.get("hyper", {}).get("ridge")
+        for m in ("creps", "acreps"):
+            mine = [r for r in rows if r["method"] == m]
+            by_ridge[(m, main_ridge)] = [
+                sum(r["diverged"] for r in mine),
+                sum(r["n_runs"] for r in mine),
+            ]
+        stat += (
+            "; diverged runs / runs over the whole grid by ridge (study rastrigin_ridge): "
+            + ", ".join(
+                f"{m} ridge {ridge:g}: {d}/{n}" for (m, ridge), (d, n) in sorted(by_ridge.items())
+            )
         )
     return claim(
         "Fig. 2",
