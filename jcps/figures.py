@@ -33,7 +33,6 @@ COLORS = {
     "creps+round_robin": "tab:purple",
 }
 
-FLOOR = 1e-9  # display floor of log-scaled errors (float32 resolution near 0)
 
 plt.rcParams.update({"figure.dpi": 120, "savefig.bbox": "tight", "font.size": 9})
 
@@ -103,6 +102,7 @@ def learning_curves(
     manifest, runs = results.load_runs(folder)
     rows = results.summarise(manifest, runs)
     traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    floor = manifest["error_floor"]  # below it the errors are float rounding
     fig, ax = plt.subplots(figsize=(4.6, 3.2))
     for method in manifest["config"]["methods"]:
         if not any(r["method"] == method for r in rows):
@@ -118,7 +118,7 @@ def learning_curves(
         ep = arr["episodes"]
         q25, q50, q75 = np.percentile(err, [25, 50, 75], axis=0)
         if logy:  # float32 errors of converged policies are rounding noise around 0
-            q25, q50, q75 = (np.maximum(q, FLOOR) for q in (q25, q50, q75))
+            q25, q50, q75 = (np.maximum(q, floor) for q in (q25, q50, q75))
         conf = ", ".join(
             [f"update every {best['update_every']}"]
             + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
@@ -132,7 +132,7 @@ def learning_curves(
             i_best = int(np.argmin(err[:, -1]))
             ax.plot(
                 ep,
-                np.maximum(err[i_best], FLOOR) if logy else err[i_best],
+                np.maximum(err[i_best], floor) if logy else err[i_best],
                 color=c,
                 lw=1.0,
                 ls="--",
@@ -140,7 +140,8 @@ def learning_curves(
     if logy:
         ax.set_yscale("log")
     ax.set_xlabel("episodes")
-    ax.set_ylabel("test error  V(s) − r(π(s), s)" + ("  (floored at 1e-9)" if logy else ""))
+    note = f"  (floored at {floor:.1g}: rounding)" if logy else ""
+    ax.set_ylabel("test error  V(s) − r(π(s), s)" + note)
     chosen = manifest["config"]["chosen_at"]
     title += f": each method's pick at episode {chosen:,} (CI ties broken by log-area)"
     ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=7)

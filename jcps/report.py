@@ -60,16 +60,22 @@ def wilcoxon(x: np.ndarray, y: np.ndarray) -> float:
 
 def mark(p: float, x: np.ndarray, y: np.ndarray) -> str:
     """Fig. 3(b)'s mark for x (aC-REPS) against y (C-REPS): + better, o n.s., − worse."""
-    if p >= ALPHA:
+    diff = float(np.median(np.asarray(x) - np.asarray(y)))
+    if p >= ALPHA or diff == 0:
         return "o"
-    return "+" if np.median(np.asarray(x) - np.asarray(y)) < 0 else "−"
+    return "+" if diff < 0 else "−"
 
 
-def run_log_auc(err: np.ndarray, episodes: np.ndarray, upto: int) -> np.ndarray:
-    """Per run: the area under its log10 error curve over [0, upto], per episode."""
+def run_log_auc(
+    err: np.ndarray, episodes: np.ndarray, upto: int, floor: float = results.LOG_FLOOR
+) -> np.ndarray:
+    """Per run: the area under its log10 error curve over [0, upto], per episode
+    (errors clipped at ``floor``, below which they are rounding)."""
     i = results.chosen_index(episodes, upto)
-    y = np.log10(np.maximum(err[:, : i + 1], results.LOG_FLOOR))
+    y = np.log10(np.maximum(err[:, : i + 1], floor))
     ep = episodes[: i + 1].astype(float)
+    if len(ep) < 2:
+        return y[:, 0]
     return np.sum((y[:, 1:] + y[:, :-1]) * np.diff(ep), axis=1) / 2 / (ep[-1] - ep[0])
 
 
@@ -87,7 +93,7 @@ def diverged(err: np.ndarray) -> np.ndarray:
 
 def window_mean(err: np.ndarray, episodes: np.ndarray, window: int = LAST_WINDOW):
     """Per run: the mean error over the evaluations of the last ``window`` episodes."""
-    keep = episodes >= episodes[-1] - window
+    keep = episodes > episodes[-1] - window
     return err[:, keep].mean(axis=1)
 
 
@@ -115,6 +121,7 @@ class Experiment:
         self.cfg = self.manifest["config"]
         self.rows = results.summarise(self.manifest, self.runs)
         self.traced = [k for k in self.cfg["grid"] if k != "update_every"]
+        self.floor = self.manifest["error_floor"]  # errors below it are rounding
 
     def curve(self, row: dict) -> tuple[np.ndarray, np.ndarray]:
         """(test errors [R, T], episodes [T]) of one summary row."""
@@ -131,6 +138,14 @@ class Experiment:
             match &= np.asarray(arr[k]) == row[k]
         return int(np.flatnonzero(match)[0])
 
+    def missing(self) -> str | None:
+        """Why the grid cannot be compared yet (a method without results), or None."""
+        absent = [m for m in ("creps", "acreps") if self.best(m) is None]
+        if absent:
+            done = self.provenance()["configurations"]
+            return f"no {' or '.join(absent)} results yet ({done} configurations done)"
+        return None
+
     def best(self, method: str) -> dict | None:
         return next((r for r in self.rows if r["method"] == method and r["best"]), None)
 
@@ -146,8 +161,18 @@ class Experiment:
         return results.provenance(self.manifest)
 
 
-def claim(figure, key, paper, statistic, test, n, configuration, source, verdict, rule):
-    """One row of the report."""
+MIN_PAIRS = 6  # with fewer pairs the smallest two-sided Wilcoxon p is above 0.05
+
+
+def claim(figure, key, paper, statistic, test, n, configuration, source, verdict, rule, pairs=None):
+    """One row of the report; with ``pairs`` < ``MIN_PAIRS`` a paired test cannot
+    reach p < 0.05 whatever the data, so the verdict is "not tested" (underpowered)."""
+    if pairs is not None and pairs < MIN_PAIRS:
+        verdict = NOT_TESTED
+        rule = (
+            f"underpowered: with {pairs} paired runs the smallest two-sided Wilcoxon p "
+            f"is {2 / 2**pairs:.3g} ≥ {ALPHA}. " + rule
+        )
     return {
         "figure": figure,
         "id": key,
@@ -175,8 +200,9 @@ def _verdict_upper_bound(worst_relative: float) -> str:
 
 
 def _verdict_same_optimum(med_a: float, med_c: float, initial: float) -> str:
-    """Reproduced if both final medians are within 1e-3 of the initial median error
-    (both at the optimum, up to float32 rounding); partly if one is."""
+    """Reproduced if both final medians are at most 1e-3 times the initial median
+    error (both at the optimum; errors below the rounding floor count as the floor);
+    partly if one is."""
     ok = [m <= 1e-3 * initial for m in (med_a, med_c)]
     return REPRODUCED if all(ok) else PARTLY if any(ok) else NOT_REPRODUCED
 
@@ -190,6 +216,15 @@ def _verdict_better(p: float, diff: float, boot: float | None = None) -> str:
         return REPRODUCED if sig else NOT_REPRODUCED
     robust = boot >= 0.95
     return REPRODUCED if sig and robust else PARTLY if sig or robust else NOT_REPRODUCED
+
+
+def _verdict_hill(p: float, diff: float, extra_gain: float, p_extra: float) -> str:
+    """Reproduced if active selection is significantly better inside [5, 7] (paired,
+    median difference < 0) and its gain there is significantly larger than outside
+    ("primarily"); partly if only the first holds; not reproduced otherwise."""
+    better = p < ALPHA and diff < 0
+    primarily = p_extra < ALPHA and extra_gain > 0
+    return REPRODUCED if better and primarily else PARTLY if better else NOT_REPRODUCED
 
 
 def _verdict_equal(p: float) -> str:
@@ -208,14 +243,17 @@ def _verdict_diverge(fast_max: float, any_max: float, acreps_frac: float) -> str
 
 
 def _verdict_tables(n_good: int) -> str:
-    """A table is good if it has no "−" and "+" in at least half its cells:
-    reproduced if all three (final, chosen-at, last 2,000) are, partly if one or two."""
+    """A table is good if it has no "−" and "+" in at least half its cells (the
+    paper's table: "+" and "o" only, mostly "+"), with the paper's uncorrected marks:
+    reproduced if all three (final, chosen-at, last 2,000) are, partly if one or two.
+    The statistic also counts "−" after Holm's correction over the table's cells."""
     return REPRODUCED if n_good == 3 else PARTLY if n_good else NOT_REPRODUCED
 
 
 def _verdict_stall(n_c: int, n_a: int, p: float) -> str:
-    """Reproduced if ≥ 2 C-REPS runs stall, no aC-REPS run does and Fisher's exact test
-    (one-sided) gives p < 0.05; partly if C-REPS stalls more often; else not."""
+    """Reproduced if ≥ 2 C-REPS runs stall, no aC-REPS run does and the paired exact
+    McNemar test (one-sided: runs share seeds) gives p < 0.05; partly if C-REPS
+    stalls more often; else not."""
     if n_c >= 2 and n_a == 0 and p < ALPHA:
         return REPRODUCED
     return PARTLY if n_c > n_a else NOT_REPRODUCED
@@ -258,7 +296,8 @@ def fig1_claims(root: Path) -> list[dict]:
             "Fig. 1",
             "fig1_upper_bound",
             paper,
-            f"min (V̂(s_i) − r_i) / range(r) = {worst:.2e} over 4 incremental fits",
+            f"min (V̂(s_i) − r_i) / range(r) = {worst:.2e} over {int(d['n_iterations'])} "
+            "incremental fits",
             "bound check",
             n,
             "H = 100, γ = 10·d̄",
@@ -271,12 +310,13 @@ def fig1_claims(root: Path) -> list[dict]:
 
 def _per_run_auc(exp: Experiment, row: dict) -> np.ndarray:
     err, ep = exp.curve(row)
-    return run_log_auc(err, ep, exp.cfg["chosen_at"])
+    return run_log_auc(err, ep, exp.cfg["chosen_at"], exp.floor)
 
 
 def _boot_faster(exp: Experiment, n_outer: int = 200, n_inner: int = 200) -> float:
     """Bootstrap over runs of the whole protocol: the fraction of replicates in which
-    aC-REPS's pick has a lower median per-run log-area than C-REPS's pick."""
+    the median paired difference of per-run log-areas (aC-REPS's pick minus C-REPS's)
+    is below 0."""
     rng = np.random.default_rng(results.BOOT_SEED)
     chosen_at = exp.cfg["chosen_at"]
     by_method = {m: [exp.curve(r) for r in exp.method_rows(m)] for m in ("creps", "acreps")}
@@ -284,12 +324,12 @@ def _boot_faster(exp: Experiment, n_outer: int = 200, n_inner: int = 200) -> flo
     wins = 0
     for _ in range(n_outer):
         idx = rng.integers(0, R, R)
-        med = {}
+        auc = {}
         for m, curves in by_method.items():
             sub = [(e[idx], ep) for e, ep in curves]
-            pick = results.select(sub, chosen_at, n_inner, rng)["pick"]
-            med[m] = np.median(run_log_auc(*sub[pick], chosen_at))
-        wins += med["acreps"] < med["creps"]
+            pick = results.select(sub, chosen_at, n_inner, rng, exp.floor)["pick"]
+            auc[m] = run_log_auc(*sub[pick], chosen_at, exp.floor)
+        wins += np.median(auc["acreps"] - auc["creps"]) < 0  # paired, as the main test
     return wins / n_outer
 
 
@@ -325,6 +365,7 @@ def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool)
         exp.folder.name,
         _verdict_better(p, diff, frac),
         _verdict_better.__doc__,
+        pairs=len(x),
     )
 
 
@@ -334,7 +375,7 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
     for method in ("creps", "acreps"):
         rows = exp.method_rows(method)
         curves = [exp.curve(r) for r in rows]
-        stability[method] = results.pick_stability(curves, exp.cfg["chosen_at"])
+        stability[method] = results.pick_stability(curves, exp.cfg["chosen_at"], floor=exp.floor)
         pick = exp.best(method)
         ue, eps = PAPER_BEST[exp.cfg["env"]][method]
         paper_row = next(
@@ -343,7 +384,8 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
         label = "aC-REPS" if method == "acreps" else "C-REPS"
         words = f"the best {label} configuration is update every {ue}, ε = {eps:g}"
         if paper_row is None:
-            out.append(not_tested(figure, f"best_{exp.cfg['env']}_{method}", words, "not in grid"))
+            why = "not run yet" if ue in exp.cfg["grid"]["update_every"] else "not in the grid"
+            out.append(not_tested(figure, f"best_{exp.cfg['env']}_{method}", words, why))
             continue
         tied = [exp.describe(r).split(" (")[1].rstrip(")") for r in rows if r["tied"]]
         out.append(
@@ -354,7 +396,8 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
                 f"pick: {exp.describe(pick)}, median {pick['chosen_median']:.3g} at "
                 f"{pick['chosen_at']:,}; the paper's: median {paper_row['chosen_median']:.3g} "
                 f"[{paper_row['chosen_ci_low']:.3g}, {paper_row['chosen_ci_high']:.3g}]; "
-                f"{len(tied)} of {len(rows)} configurations tied",
+                f"{len(tied)} of {len(rows)} configurations tied "
+                f"({exp.provenance()['configurations']} (method, update_every) done)",
                 f"95 % bootstrap CI overlap, ties by log-area; the pick wins "
                 f"{stability[method]:.0%} of 200 bootstrap replicates",
                 pick["n_runs"],
@@ -379,19 +422,24 @@ def fig2_claims(root: Path, studies: Path | None) -> list[dict]:
             not_tested("Fig. 2", f"fig2_{k}", w, "no rastrigin results") for k, w in words.items()
         ]
     exp = Experiment(root / "rastrigin")
+    missing = exp.missing()
+    if missing:
+        return [not_tested("Fig. 2", f"fig2_{k}", w, missing) for k, w in words.items()]
     a, c = exp.best("acreps"), exp.best("creps")
     ea, _ = exp.curve(a)
     ec, _ = exp.curve(c)
     initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
-    ma, mc = float(np.median(ea[:, -1])), float(np.median(ec[:, -1]))
-    p_same = wilcoxon(ea[:, -1], ec[:, -1])
+    fa, fc = np.maximum(ea[:, -1], exp.floor), np.maximum(ec[:, -1], exp.floor)
+    ma, mc = float(np.median(fa)), float(np.median(fc))
+    p_same = wilcoxon(fa, fc)
     out = [
         claim(
             "Fig. 2",
             "fig2_same",
             words["same"],
-            f"final median error aC-REPS {ma:.2g}, C-REPS {mc:.2g} (initial {initial:.3g})",
-            f"Wilcoxon {fmt_p(p_same)} (differences at float32 rounding count as equal)",
+            f"final median error aC-REPS {ma:.2g}, C-REPS {mc:.2g} (initial {initial:.3g}; "
+            f"errors below the rounding floor {exp.floor:.2g} count as the floor)",
+            f"Wilcoxon {fmt_p(p_same)}",
             ea.shape[0],
             f"{exp.describe(a)} vs {exp.describe(c)}",
             "rastrigin",
@@ -438,7 +486,7 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
     total = sum(r["diverged"] for r in cr)
     stat = (
         f"C-REPS: {len(fast)} configurations as fast as aC-REPS's pick, at most "
-        f"{frac(fast):.0%} of their runs diverge; over all 15, {total} of "
+        f"{frac(fast):.0%} of their runs diverge; over all {len(cr)}, {total} of "
         f"{sum(r['n_runs'] for r in cr)} runs; aC-REPS's pick {a_frac:.0%}"
     )
     if studies is not None and (studies / "rastrigin_ridge" / "manifest.json").exists():
@@ -515,6 +563,19 @@ def wilcoxon_tables(exp: Experiment) -> dict[str, list[dict]]:
     return tables
 
 
+def holm_worse(table: list[dict]) -> int:
+    """Cells where aC-REPS is significantly worse after Holm's correction over the
+    table (15 uncorrected tests at 0.05 give one false mark in about a third of
+    tables where nothing differs)."""
+    p = np.array([r["p_value"] for r in table])
+    order = np.argsort(p)
+    m = len(p)
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    significant = np.zeros(m, bool)
+    significant[order] = adjusted < ALPHA
+    return int(sum(s and r["result"] == "−" for s, r in zip(significant, table, strict=True)))
+
+
 def marks(table: list[dict]) -> str:
     return "".join(r["result"] for r in table)
 
@@ -579,10 +640,19 @@ def fig3_claims(root: Path, studies: Path | None = None) -> list[dict]:
             not_tested("Fig. 3c", "fig3c_stall", words_c, "no catapult results"),
         ]
     exp = Experiment(root / "catapult")
+    missing = exp.missing()
+    if missing:
+        return [
+            not_tested("Fig. 3b", "fig3b_wilcoxon", words_b, missing),
+            not_tested("Fig. 3c", "fig3c_stall", words_c, missing),
+        ]
     tables = wilcoxon_tables(exp)
     n_good = sum(_good_table(t) for t in tables.values())
     counts = {name: {s: marks(t).count(s) for s in "+o−"} for name, t in tables.items()}
-    stat = "; ".join(f"{name}: {c['+']} +, {c['o']} o, {c['−']} −" for name, c in counts.items())
+    stat = "; ".join(
+        f"{name}: {c['+']} +, {c['o']} o, {c['−']} − ({holm_worse(tables[name])} − after Holm)"
+        for name, c in counts.items()
+    )
     n_cells = len(tables["final"])
     replicate = replicate_marks(exp, studies)
     if replicate:
@@ -605,9 +675,15 @@ def fig3_claims(root: Path, studies: Path | None = None) -> list[dict]:
     ea, _ = exp.curve(a)
     ec, _ = exp.curve(c)
     level = 2 * float(np.median(np.concatenate([ea[:, -1], ec[:, -1]])))
-    n_a, n_c = int(np.sum(ea[:, -1] > level)), int(np.sum(ec[:, -1] > level))
+    stall_a, stall_c = ea[:, -1] > level, ec[:, -1] > level
+    n_a, n_c = int(stall_a.sum()), int(stall_c.sum())
     R = ea.shape[0]
-    p = float(stats.fisher_exact([[n_c, R - n_c], [n_a, R - n_a]], alternative="greater")[1])
+    only_c, only_a = int(np.sum(stall_c & ~stall_a)), int(np.sum(stall_a & ~stall_c))
+    p = (
+        float(stats.binomtest(only_c, only_c + only_a, 0.5, "greater").pvalue)
+        if only_c + only_a
+        else 1.0
+    )
     out.append(
         claim(
             "Fig. 3c",
@@ -615,12 +691,13 @@ def fig3_claims(root: Path, studies: Path | None = None) -> list[dict]:
             words_c,
             f"runs whose final error exceeds twice the pooled median ({level:.3g}): "
             f"C-REPS {n_c} of {R}, aC-REPS {n_a} of {R}",
-            f"Fisher's exact test (one-sided) {fmt_p(p)}",
+            f"exact McNemar (one-sided, {only_c} C-REPS-only vs {only_a} aC-REPS-only) {fmt_p(p)}",
             2 * R,
             f"{exp.describe(a)} vs {exp.describe(c)}",
             "catapult",
             _verdict_stall(n_c, n_a, p),
             _verdict_stall.__doc__,
+            pairs=R,
         )
     )
     return out + best_claims(exp, "Fig. 3")
@@ -632,6 +709,9 @@ def fig4_claims(root: Path) -> list[dict]:
     if not (root / "arm" / "manifest.json").exists():
         return [not_tested("Fig. 4", "fig4_arm", words, "no arm results")]
     exp = Experiment(root / "arm")
+    missing = exp.missing()
+    if missing:
+        return [not_tested("Fig. 4", "fig4_arm", words, missing)]
     a, c = exp.best("acreps"), exp.best("creps")
     x, y = _per_run_auc(exp, a), _per_run_auc(exp, c)
     p_auc = wilcoxon(x, y)
@@ -664,6 +744,7 @@ def fig4_claims(root: Path) -> list[dict]:
             "arm",
             _verdict_arm(sum(ok)),
             _verdict_arm.__doc__,
+            pairs=ea.shape[0],
         ),
         *best_claims(exp, "Fig. 4"),
     ]
@@ -704,6 +785,7 @@ def active_comparison(folder: Path) -> dict | None:
             float(er[:, -1].std(ddof=1) / np.sqrt(len(er))),
         )
         point["final_p"] = wilcoxon(ea[:, -1], er[:, -1])
+        point["final_diff"] = float(np.median(ea[:, -1] - er[:, -1]))
         wa, wr = window_mean(ea, ep), window_mean(er, ep)
         point["last_2000"] = (float(wa.mean()), float(wr.mean()))
         point["last_2000_p"] = wilcoxon(wa, wr)
@@ -712,6 +794,14 @@ def active_comparison(folder: Path) -> dict | None:
         reg_r = region_errors(
             folder, {"final_context_errors": rr["final_context_errors"][g : g + 1]}
         )
+        # "primarily behind the hill": the gain inside [5, 7] against the gain outside
+        s_ctx = results.load_npz(folder / "test_contexts.npz")["s"][:, 0]
+        hill = (s_ctx >= 5) & (s_ctx <= 7)
+        fa, fr = act["final_context_errors"][g], rr["final_context_errors"][g]
+        gain_in = fr[:, hill].mean(1) - fa[:, hill].mean(1)
+        gain_out = fr[:, ~hill].mean(1) - fa[:, ~hill].mean(1)
+        point["hill_diff"] = float(np.median(-gain_in))
+        point["primarily"] = (float(np.median(gain_in - gain_out)), wilcoxon(gain_in, gain_out))
         point["regions"] = {
             name: (
                 float(reg_a[name].mean()),
@@ -759,6 +849,7 @@ def fig5_claims(root: Path, studies: Path | None) -> list[dict]:
             "catapult_active",
             _verdict_equal(pt["early_p"]),
             _verdict_equal.__doc__,
+            pairs=n,
         ),
         claim(
             "Fig. 5",
@@ -771,8 +862,9 @@ def fig5_claims(root: Path, studies: Path | None) -> list[dict]:
             n,
             cfg,
             "catapult_active",
-            _verdict_better(pt["final_p"], pt["final"][0] - pt["final"][1]),
+            _verdict_better(pt["final_p"], pt["final_diff"]),
             _verdict_better.__doc__,
+            pairs=n,
         ),
         claim(
             "Fig. 5",
@@ -784,12 +876,14 @@ def fig5_claims(root: Path, studies: Path | None) -> list[dict]:
                 for k, v in pt["regions"].items()
                 if k != "[5, 7]"
             ),
-            f"Wilcoxon {fmt_p(hill[2])}",
+            f"Wilcoxon {fmt_p(hill[2])}; primarily there: the gain inside [5, 7] minus "
+            f"the gain outside, median {pt['primarily'][0]:.3f} ({fmt_p(pt['primarily'][1])})",
             n,
             cfg,
             "catapult_active",
-            _verdict_better(hill[2], hill[0] - hill[1]),
-            _verdict_better.__doc__,
+            _verdict_hill(hill[2], pt["hill_diff"], *pt["primarily"]),
+            _verdict_hill.__doc__,
+            pairs=n,
         ),
     ]
 
@@ -989,7 +1083,8 @@ def markdown(rep: dict) -> str:
                 "method",
                 "update_every",
                 "ε",
-                "median @chosen",
+                "episode",
+                "median",
                 "95 % CI",
                 "log-area",
                 "tied",
@@ -1000,6 +1095,7 @@ def markdown(rep: dict) -> str:
                     r["method"],
                     r["update_every"],
                     fmt(r.get("epsilon")),
+                    f"{r['chosen_at']:,}",
                     fmt(r["chosen_median"]),
                     f"[{fmt(r['chosen_ci_low'])}, {fmt(r['chosen_ci_high'])}]",
                     fmt(r["log_auc"]),

@@ -94,6 +94,10 @@ def load_runs(folder: Path) -> tuple[dict, dict[tuple[str, int], dict[str, np.nd
     folder = Path(folder)
     manifest = load_json(folder / "manifest.json")
     cfg = manifest["config"]
+    scale = 1.0
+    if (folder / "test_contexts.npz").exists():
+        scale = float(np.max(np.abs(load_npz(folder / "test_contexts.npz")["V"])))
+    manifest["error_floor"] = error_floor(cfg.get("dtype", "float32"), scale)  # not stored
     runs = {}
     for method in cfg["methods"]:
         for ue in cfg["grid"]["update_every"]:
@@ -103,9 +107,20 @@ def load_runs(folder: Path) -> tuple[dict, dict[tuple[str, int], dict[str, np.nd
     return manifest, runs
 
 
-# Errors below this are float32 rounding near the optimum: log-scaled areas and plots
-# clip there, so that configurations at the floor tie instead of ranking by rounding.
-LOG_FLOOR = 1e-9
+# Test errors below ``error_floor`` are rounding of the rewards near the optimum (in
+# float32 a converged Rastrigin run's error jumps between −2e-9 and 1.2e-6 from one
+# evaluation to the next): the selection, log-scaled areas and plots clip there, so
+# that configurations at the optimum tie instead of ranking by rounding.
+FLOOR_ULPS = 16  # the floor in units of the dtype's eps times the rewards' scale
+LOG_FLOOR = 1e-9  # the floor when nothing about the dtype or the rewards is known
+
+
+def error_floor(dtype: str, reward_scale: float = 1.0) -> float:
+    """``FLOOR_ULPS`` · eps(dtype) · max(1, reward_scale): the resolution of a test
+    error V(s) − r near the optimum, where r ≈ V(s) (float32, |V| ≤ 2.5: 4.8e-6)."""
+    return float(FLOOR_ULPS * np.finfo(dtype).eps * max(1.0, reward_scale))
+
+
 N_BOOT = 1000  # bootstrap replicates of the selection's confidence intervals
 BOOT_SEED = 0  # the bootstrap's own seed: summaries are reproducible bit for bit
 
@@ -115,11 +130,12 @@ def chosen_index(episodes: np.ndarray, chosen_at: int) -> int:
     return int(np.searchsorted(episodes, chosen_at, side="right")) - 1
 
 
-def log_auc(err: np.ndarray, episodes: np.ndarray, upto: int) -> float:
+def log_auc(err: np.ndarray, episodes: np.ndarray, upto: int, floor: float = LOG_FLOOR) -> float:
     """Area under the log10 median curve over [0, upto], divided by its length: the
-    paper's "stable and fast" (a lower value: lower errors sooner)."""
+    paper's "stable and fast" (a lower value: lower errors sooner); errors clip at
+    ``floor``."""
     i = chosen_index(episodes, upto)
-    y = np.log10(np.maximum(np.median(err[:, : i + 1], axis=0), LOG_FLOOR))
+    y = np.log10(np.maximum(np.median(err[:, : i + 1], axis=0), floor))
     ep = episodes[: i + 1].astype(float)
     if len(ep) < 2:
         return float(y[0])
@@ -131,6 +147,7 @@ def select(
     chosen_at: int,
     n_boot: int = N_BOOT,
     rng: np.random.Generator | None = None,
+    floor: float = LOG_FLOOR,
 ) -> dict[str, np.ndarray]:
     """The selection protocol of SPEC §8 over configurations of one method.
 
@@ -144,19 +161,21 @@ def select(
         chosen_at: the selection episode.
         n_boot: bootstrap replicates.
         rng: the bootstrap's generator (default: seeded with ``BOOT_SEED``).
+        floor: errors clip here (``error_floor``): below it they are rounding.
 
     Returns:
         ``pick`` (index), ``median``, ``ci_low``, ``ci_high``, ``tied`` [C], ``auc`` [C].
     """
     rng = rng if rng is not None else np.random.default_rng(BOOT_SEED)
     at = np.stack([err[:, chosen_index(ep, chosen_at)] for err, ep in curves])  # [C, R]
+    at = np.maximum(at, floor)
     median = np.median(at, axis=1)
     resample = rng.integers(0, at.shape[1], (n_boot, at.shape[1]))
     boot = np.median(at[:, resample], axis=2)  # [C, B]
     ci_low, ci_high = np.percentile(boot, [2.5, 97.5], axis=1)
     best = int(np.argmin(median))
     tied = ci_low <= ci_high[best]
-    auc = np.array([log_auc(err, ep, chosen_at) for err, ep in curves])
+    auc = np.array([log_auc(err, ep, chosen_at, floor) for err, ep in curves])
     pick = int(np.argmin(np.where(tied, auc, np.inf)))
     return dict(pick=pick, median=median, ci_low=ci_low, ci_high=ci_high, tied=tied, auc=auc)
 
@@ -167,16 +186,18 @@ def pick_stability(
     n_outer: int = 200,
     n_inner: int = 200,
     seed: int = BOOT_SEED,
+    floor: float = LOG_FLOOR,
 ) -> float:
     """How often ``select`` on runs resampled with replacement picks the configuration
     it picks on all runs (a bootstrap over runs of the whole protocol)."""
     rng = np.random.default_rng(seed)
-    pick = select(curves, chosen_at, rng=np.random.default_rng(seed))["pick"]
+    pick = select(curves, chosen_at, rng=np.random.default_rng(seed), floor=floor)["pick"]
     R = curves[0][0].shape[0]
     wins = 0
     for _ in range(n_outer):
         idx = rng.integers(0, R, R)
-        wins += select([(e[idx], ep) for e, ep in curves], chosen_at, n_inner, rng)["pick"] == pick
+        sub = [(e[idx], ep) for e, ep in curves]
+        wins += select(sub, chosen_at, n_inner, rng, floor)["pick"] == pick
     return wins / n_outer
 
 
@@ -192,13 +213,15 @@ def config_rows(manifest: dict, runs: dict):
 
 def summarise(manifest: dict, runs: dict) -> list[dict]:
     """Tidy rows: chosen-at and final quartiles per (method, configuration), the
-    selection's CI, tie and area (``select``), and the pick of each method (``best``)."""
+    selection's CI, tie and area (``select``), and the pick of each method (``best``).
+    Quartiles count errors below ``manifest["error_floor"]`` as the floor (rounding)."""
     cfg = manifest["config"]
+    floor = manifest.get("error_floor", LOG_FLOOR)
     rows, curves = [], []
     for row, err, ep, _ in config_rows(manifest, runs):
         i_chosen = chosen_index(ep, cfg["chosen_at"])
-        q = np.percentile(err[:, i_chosen], [25, 50, 75])
-        f = np.percentile(err[:, -1], [25, 50, 75])
+        q = np.percentile(np.maximum(err[:, i_chosen], floor), [25, 50, 75])
+        f = np.percentile(np.maximum(err[:, -1], floor), [25, 50, 75])
         row |= {
             "chosen_at": int(ep[i_chosen]),
             "chosen_q25": q[0],
@@ -214,7 +237,7 @@ def summarise(manifest: dict, runs: dict) -> list[dict]:
         curves.append((err, ep))
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [i for i, r in enumerate(rows) if r["method"] == method]
-        sel = select([curves[i] for i in mine], cfg["chosen_at"])
+        sel = select([curves[i] for i in mine], cfg["chosen_at"], floor=floor)
         for j, i in enumerate(mine):
             rows[i] |= {
                 "chosen_ci_low": float(sel["ci_low"][j]),
@@ -289,4 +312,5 @@ def provenance_line(p: dict) -> str:
         parts.append(f"simulator {p['simulator']}")
     parts.append("solvers " + "; ".join(p["solvers"]))
     parts.append(f"commit {str(p['commit'])[:10]} ({tree})")
+    parts.append(f"{p['configurations']} (method, update_every) configurations")
     return "; ".join(parts)

@@ -15,10 +15,12 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "results" / "paper"
 
 
-def write_folder(folder, env, methods, ues, eps, errors, contexts=None, context_errors=None):
+def write_folder(
+    folder, env, methods, ues, eps, errors, contexts=None, context_errors=None, n_episodes=1000,
+    step=None,
+):  # fmt: skip
     """A results folder in the sweep's format, from ``errors(method, ue, j) -> [R, T]``."""
     n_runs = errors(methods[0], ues[0], 0).shape[0]
-    n_episodes = 1000
     manifest = {
         "config": {
             "name": folder.name,
@@ -26,7 +28,7 @@ def write_folder(folder, env, methods, ues, eps, errors, contexts=None, context_
             "methods": methods,
             "n_runs": n_runs,
             "n_episodes": n_episodes,
-            "chosen_at": 500,
+            "chosen_at": n_episodes // 2,
             "dtype": "float32",
             "grid": {"update_every": ues, "epsilon": eps},
             "profile": "test",
@@ -40,7 +42,7 @@ def write_folder(folder, env, methods, ues, eps, errors, contexts=None, context_
             err = np.stack([errors(m, ue, j) for j in range(len(eps))])
             arrays = {
                 "test_error": err,
-                "episodes": np.arange(err.shape[-1]) * (n_episodes // (err.shape[-1] - 1)),
+                "episodes": np.arange(err.shape[-1]) * (step or n_episodes // (err.shape[-1] - 1)),
                 "epsilon": np.asarray(eps, float),
             }
             if context_errors is not None:
@@ -82,15 +84,26 @@ def test_an_all_better_table_is_reproduced(tmp_path):
     assert report.fig3_claims(tmp_path)[0]["verdict"] == report.REPRODUCED
 
 
-@pytest.mark.parametrize("gain, verdict", [(0.3, report.REPRODUCED), (0.0, report.NOT_REPRODUCED)])
-def test_fig5_verdict_follows_a_planted_gain_behind_the_hill(tmp_path, gain, verdict):
+@pytest.mark.parametrize(
+    "gain, everywhere, n, verdict",
+    [
+        (0.3, 0.0, 100, report.REPRODUCED),
+        (0.0, 0.0, 100, report.NOT_REPRODUCED),
+        (0.3, 0.3, 100, report.PARTLY),  # better behind the hill, but not primarily there
+        (0.3, 0.0, 5, report.NOT_TESTED),  # five pairs cannot reach p < 0.05
+    ],
+)
+def test_fig5_verdict_follows_a_planted_gain_behind_the_hill(
+    tmp_path, gain, everywhere, n, verdict
+):
     s = np.linspace(2, 10, 51)
     hill = (s >= 5) & (s <= 7)
-    base = np.random.default_rng(0).uniform(0.2, 1.2, (100, 51))
+    base = np.random.default_rng(0).uniform(0.2, 1.2, (n, 51))
 
     def context_errors(m, j):
         noise = np.random.default_rng(7 if m.endswith("active") else 8).normal(0, 0.05, base.shape)
-        return base + noise - (gain * hill if m.endswith("active") else 0.0)
+        planted = gain * hill + everywhere * ~hill
+        return base + noise - (planted if m.endswith("active") else 0.0)
 
     def errors(m, ue, j):
         return np.repeat(context_errors(m, j).mean(1, keepdims=True), 6, axis=1)
@@ -107,6 +120,44 @@ def test_fig5_verdict_follows_a_planted_gain_behind_the_hill(tmp_path, gain, ver
     )
     claims = {c["id"]: c for c in report.fig5_claims(tmp_path, None)}
     assert claims["fig5_hill"]["verdict"] == verdict
+
+
+def test_the_three_tables_see_a_difference_planted_late(tmp_path):
+    """ε = 1: aC-REPS better only after the selection episode: "+" at the final episode
+    and over the last 2,000 episodes, "o" at chosen_at (3,900: evaluations every 300 do
+    not fall on 4,000). ε = 2: better only at the 3,900 evaluation: "+" there alone."""
+    rng = np.random.default_rng(2)
+    T = 27  # evaluations at 0, 300, ..., 7,800 of 8,000 episodes
+    base = rng.uniform(0.5, 1.5, (30, 1)) * np.ones((30, T))
+    late = np.arange(T) * 300 > 4000
+
+    def errors(m, ue, j):
+        noise = np.random.default_rng(ue + j).normal(0, 0.02, base.shape)
+        shift = {0: -0.3 * late, 1: np.where(np.arange(T) == 13, -0.3, 0.0)}[j]
+        return base + noise + (shift if m == "acreps" else 0.0)
+
+    write_folder(
+        tmp_path / "catapult", "catapult", ["creps", "acreps"], [300], [1.0, 2.0], errors,
+        n_episodes=8000, step=300,
+    )  # fmt: skip
+    exp = report.Experiment(tmp_path / "catapult")
+    assert exp.rows[0]["chosen_at"] == 3900
+    tables = report.wilcoxon_tables(exp)
+    assert report.marks(tables["final"]) == "+o"
+    assert report.marks(tables["chosen_at"]) == "o+"
+    assert report.marks(tables["last_2000"]) == "+o"
+
+
+def test_a_half_finished_grid_is_not_tested_rather_than_a_crash(tmp_path):
+    rng = np.random.default_rng(3)
+    write_folder(
+        tmp_path / "arm", "arm", ["creps"], [100], [1.0], lambda m, ue, j: rng.uniform(size=(8, 6))
+    )
+    manifest = results.load_json(tmp_path / "arm" / "manifest.json")
+    manifest["config"]["methods"] = ["creps", "acreps"]  # aC-REPS has not run yet
+    results.save_json(tmp_path / "arm" / "manifest.json", manifest)
+    (claim,) = report.fig4_claims(tmp_path)
+    assert claim["verdict"] == report.NOT_TESTED and "no acreps results" in claim["rule"]
 
 
 def test_select_picks_the_planted_best_and_breaks_ties_by_area():
