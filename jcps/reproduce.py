@@ -25,7 +25,6 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def main(argv: list[str] | None = None) -> int:
-    sweep.avoid_cpu_pool_deadlock()
     parser = argparse.ArgumentParser(prog="python -m jcps.reproduce", description=__doc__)
     parser.add_argument("--profile", default="quick", help="quick (CPU) or paper (GPU)")
     parser.add_argument("--results", default=None, help="results root (default results/PROFILE)")

@@ -71,21 +71,6 @@ def _git_commit(git: dict) -> str:
     return git["commit"] + ("-dirty" if git["dirty"] else "")
 
 
-# XLA's CPU runtime can wedge when two batched LAPACK calls (a vmapped Cholesky and a
-# triangular solve) each wait for sub-tasks on the same intra-op pool: seen on the
-# 2-core CPU in the arm's paper grid (every thread in futex_wait, both pool threads in
-# jax::ParallelBatchMap, 20 minutes without progress). Single-threaded Eigen avoids it.
-CPU_XLA_FLAG = "--xla_cpu_multi_thread_eigen=false"
-
-
-def avoid_cpu_pool_deadlock() -> None:
-    """Add ``CPU_XLA_FLAG`` to ``XLA_FLAGS`` (before JAX starts its CPU backend) unless
-    the user set that flag; it only affects XLA's CPU backend."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAG}".strip()
-
-
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for pkg in ("jax", "jaxlib", "numpy", "scipy", "scikit-learn", "optax", "mujoco", "mujoco-mjx"):
@@ -447,7 +432,6 @@ def main(argv: list[str] | None = None) -> int:
         description="Run the grid search of an experiment file (vmapped over seeds and "
         "traced hyperparameters, one compilation per shape) and write a results folder.",
     )
-    avoid_cpu_pool_deadlock()
     parser.add_argument("experiment", help="the experiment's TOML file")
     parser.add_argument("--profile", help="a [profile.X] table of the file (quick, paper, ...)")
     parser.add_argument("--runs", type=int, help="override [experiment] n_runs")
