@@ -139,7 +139,11 @@ class Experiment:
         return int(np.flatnonzero(match)[0])
 
     def missing(self) -> str | None:
-        """Why the grid cannot be compared yet (a method without results), or None."""
+        """Why the grid cannot be tested (a method without results, or results that
+        predate the current solvers: ``python -m jcps.sweep --verify``), or None."""
+        stale = self.provenance().get("stale")
+        if stale:
+            return f"stale results (computed with older solvers): {', '.join(stale)}"
         absent = [m for m in ("creps", "acreps") if self.best(m) is None]
         if absent:
             done = self.provenance()["configurations"]

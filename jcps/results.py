@@ -274,6 +274,7 @@ def provenance(manifest: dict) -> dict:
         }
     )
     devices = sorted({str(e.get("device", "unknown")) for e in confs.values()})
+    stale = sorted(name for name, e in confs.items() if e.get("stale"))
     versions = manifest.get("versions", {})
     env_params = manifest.get("env_params", {})
     simulator = env_params.get("simulator")
@@ -295,6 +296,7 @@ def provenance(manifest: dict) -> dict:
         "dirty": git.get("dirty"),
         "diff_sha256": git.get("diff_sha256"),
         "configurations": f"{len(confs)} of {n_expected}",
+        "stale": stale,  # files whose config_hash predates the current solvers
     }
 
 
@@ -313,4 +315,6 @@ def provenance_line(p: dict) -> str:
     parts.append("solvers " + "; ".join(p["solvers"]))
     parts.append(f"commit {str(p['commit'])[:10]} ({tree})")
     parts.append(f"{p['configurations']} (method, update_every) configurations")
+    if p.get("stale"):
+        parts.append(f"STALE (older solvers): {', '.join(p['stale'])}")
     return "; ".join(parts)

@@ -114,6 +114,36 @@ def check_writable(out: Path) -> None:
         raise ValueError(f"results folder {out} is not writable: {err}") from None
 
 
+def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
+    """Check every configuration file of ``out`` against the current solvers: its stored
+    config_hash equals the hash computed now (which carries ``runner.NUMERICS``) or it
+    does not. The manifest's entries get ``numerics`` (verified) or ``stale: true``, so
+    that the report can say which results predate a solver change.
+
+    Returns:
+        {file name: whether it matches the current solvers}.
+    """
+    from jcps import runner
+
+    out = Path(out)
+    manifest = results.load_json(out / "manifest.json")
+    found = {}
+    for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
+        name = results.config_file(method, ue)
+        if not (out / name).exists():
+            continue
+        stored = str(results.load_npz(out / name).get("config_hash"))
+        ok = stored == _config_hash(exp, method, ue)
+        entry = manifest.setdefault("configurations", {}).setdefault(name, {})
+        entry["stale"] = not ok
+        if ok:
+            entry["numerics"] = runner.numerics(exp.static(method, ue))
+            entry["numerics_verified"] = "config_hash recomputed with the current solvers"
+        found[name] = ok
+    results.save_json(out / "manifest.json", manifest)
+    return found
+
+
 def run_experiment(
     exp: config.Experiment,
     out: str | Path,
@@ -439,6 +469,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chosen-at", type=int, help="override [experiment] chosen_at")
     parser.add_argument("--out", help="results folder (default results/<name>)")
     parser.add_argument("--resume", action="store_true", help="skip finished configurations")
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="run nothing: mark each configuration of --out as matching the current "
+        "solvers (its config_hash) or stale, in its manifest",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     parser.add_argument(
         "--distributed",
@@ -472,6 +508,10 @@ def main(argv: list[str] | None = None) -> int:
             num_processes=args.num_processes,
             process_id=args.process_id,
         )
+    if args.verify:
+        for name, ok in verify_numerics(exp, out).items():
+            print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
+        return 0
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
     except ValueError as err:
