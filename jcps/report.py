@@ -459,8 +459,10 @@ def fig2_claims(root: Path, studies: Path | None) -> list[dict]:
 def divergence_table(exp: Experiment) -> list[dict]:
     """Per configuration: runs that reached 1e-2 and later rose above 0.1."""
     a = exp.best("acreps")
-    ea, ep_a = exp.curve(a)
-    t_a = first_below(np.median(ea, 0), ep_a, CONVERGED)
+    t_a = None
+    if a is not None:  # a study may hold C-REPS alone (or be half finished)
+        ea, ep_a = exp.curve(a)
+        t_a = first_below(np.median(ea, 0), ep_a, CONVERGED)
     rows = []
     for r in exp.rows:
         err, ep = exp.curve(r)
