@@ -78,6 +78,8 @@ def _provenance_note(manifest: dict) -> str:
     parts.append("solvers " + "; ".join(p["solvers"]))
     tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
     parts.append(f"commit {str(p['commit'])[:8]} ({tree})")
+    if p.get("stale"):
+        parts.append(f"STALE: {len(p['stale'])} configurations predate the current solvers")
     return ", ".join(parts)
 
 

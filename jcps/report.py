@@ -717,7 +717,10 @@ def fig4_claims(root: Path) -> list[dict]:
     exp = Experiment(root / "arm")
     missing = exp.missing()
     if missing:
-        return [not_tested("Fig. 4", "fig4_arm", words, missing)]
+        return [not_tested("Fig. 4", "fig4_arm", words, missing)] + [
+            not_tested("Fig. 4", f"best_arm_{m}", f"the best {label} configuration", missing)
+            for m, label in (("creps", "C-REPS"), ("acreps", "aC-REPS"))
+        ]
     a, c = exp.best("acreps"), exp.best("creps")
     x, y = _per_run_auc(exp, a), _per_run_auc(exp, c)
     p_auc = wilcoxon(x, y)
