@@ -482,51 +482,54 @@ def divergence_table(exp: Experiment) -> list[dict]:
     return rows
 
 
-def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
+def divergence_summary(exp: Experiment) -> tuple[str, str, int]:
+    """The divergence statistic of one grid, its verdict and its C-REPS run count."""
     rows = divergence_table(exp)
     frac = lambda rs: max((r["diverged"] / r["n_runs"] for r in rs), default=0.0)  # noqa: E731
     cr = [r for r in rows if r["method"] == "creps"]
     fast = [r for r in cr if r["fast"]]
     a = exp.describe(exp.best("acreps"))
     a_frac = next(r["diverged"] / r["n_runs"] for r in rows if r["configuration"] == a)
-    total = sum(r["diverged"] for r in cr)
-    stat = (
-        f"C-REPS: {len(fast)} configurations as fast as aC-REPS's pick, at most "
-        f"{frac(fast):.0%} of their runs diverge; over all {len(cr)}, {total} of "
-        f"{sum(r['n_runs'] for r in cr)} runs; aC-REPS's pick {a_frac:.0%}"
+    ridge = exp.cfg.get("hyper", {}).get("ridge", exp.cfg["grid"].get("ridge", ["?"])[0])
+    n_cr, n_ar = (
+        sum(r["n_runs"] for r in cr),
+        sum(r["n_runs"] for r in rows) - sum(r["n_runs"] for r in cr),
     )
+    div_a = sum(r["diverged"] for r in rows if r["method"] == "acreps")
+    stat = (
+        f"ridge {ridge:g}: {len(fast)} C-REPS configurations as fast as aC-REPS's pick, "
+        f"up to {frac(fast):.0%} of their runs diverge; all C-REPS "
+        f"{sum(r['diverged'] for r in cr)}/{n_cr} runs, all aC-REPS {div_a}/{n_ar}, "
+        f"aC-REPS's pick {a_frac:.0%}"
+    )
+    return stat, _verdict_diverge(frac(fast), frac(cr), a_frac), n_cr
+
+
+def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
+    """At the Rastrigin's own ridge (1e-10) and, where the study exists, at the authors'
+    library's 1e-4: the verdict is the better of the two, and the text says which."""
+    stat, verdict, n = divergence_summary(exp)
+    source = "rastrigin"
+    order = [REPRODUCED, PARTLY, NOT_REPRODUCED]
     if studies is not None and (studies / "rastrigin_ridge" / "manifest.json").exists():
         st = Experiment(studies / "rastrigin_ridge")
-        by_ridge = {}
-        for r in divergence_table(st):
-            key = (r["method"], r["ridge"])
-            by_ridge.setdefault(key, [0, 0])
-            by_ridge[key][0] += r["diverged"]
-            by_ridge[key][1] += r["n_runs"]
-        main_ridge = exp.cfg.get("hyper", {}).get("ridge")
-        for m in ("creps", "acreps"):
-            mine = [r for r in rows if r["method"] == m]
-            by_ridge[(m, main_ridge)] = [
-                sum(r["diverged"] for r in mine),
-                sum(r["n_runs"] for r in mine),
-            ]
-        stat += (
-            "; diverged runs / runs over the whole grid by ridge (study rastrigin_ridge): "
-            + ", ".join(
-                f"{m} ridge {ridge:g}: {d}/{n}" for (m, ridge), (d, n) in sorted(by_ridge.items())
-            )
-        )
+        if not st.missing():
+            st_stat, st_verdict, st_n = divergence_summary(st)
+            stat += f"; study rastrigin_ridge, {st_stat}"
+            n += st_n
+            source += ", studies/rastrigin_ridge"
+            verdict = min(verdict, st_verdict, key=order.index)
     return claim(
         "Fig. 2",
         "fig2_diverge",
         paper,
         stat,
         f"count of runs that reach {CONVERGED:g} and later exceed {DIVERGED:g}",
-        sum(r["n_runs"] for r in cr),
-        "every C-REPS configuration",
-        "rastrigin",
-        _verdict_diverge(frac(fast), frac(cr), a_frac),
-        _verdict_diverge.__doc__,
+        n,
+        "every C-REPS configuration, at each ridge",
+        source,
+        verdict,
+        _verdict_diverge.__doc__ + " At either ridge (1e-10 here, 1e-4 in the study).",
     )
 
 
