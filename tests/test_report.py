@@ -156,8 +156,10 @@ def test_a_half_finished_grid_is_not_tested_rather_than_a_crash(tmp_path):
     manifest = results.load_json(tmp_path / "arm" / "manifest.json")
     manifest["config"]["methods"] = ["creps", "acreps"]  # aC-REPS has not run yet
     results.save_json(tmp_path / "arm" / "manifest.json", manifest)
-    (claim,) = report.fig4_claims(tmp_path)
-    assert claim["verdict"] == report.NOT_TESTED and "no acreps results" in claim["rule"]
+    claims = report.fig4_claims(tmp_path)
+    assert [c["id"] for c in claims] == ["fig4_arm", "best_arm_creps", "best_arm_acreps"]
+    assert all(c["verdict"] == report.NOT_TESTED for c in claims)
+    assert "no acreps results" in claims[0]["rule"]
 
 
 def test_select_picks_the_planted_best_and_breaks_ties_by_area():
