@@ -112,7 +112,9 @@ def solve_dual(
     R_m = jnp.where(mask, R, 0.0)
     r_max = jnp.max(jnp.abs(R_m))
     pow2 = jnp.where(
-        jnp.isfinite(r_max) & (r_max > 0), jnp.ldexp(jnp.ones((), dtype), jnp.frexp(r_max)[1]), 1.0
+        jnp.isfinite(r_max) & (r_max > 0),
+        jnp.ldexp(jnp.ones((), dtype), jnp.frexp(r_max)[1] - 1),
+        1.0,
     )
     R_m = R_m / pow2
     m = jnp.sum(R_m) / n
@@ -123,7 +125,9 @@ def solve_dual(
     tiny = 1e-12 * (1.0 / pow2 + jnp.max(jnp.abs(R_m)))
     scale = jnp.where(e_std > tiny, e_std, 1.0 / pow2)
     Rz = e / scale
-    eta_lo = eta_min / pow2 / scale
+    # η's floor in standardised units; 1e-30 where η_min / scale underflows (reward
+    # spreads above ~1e22), so that A/η stays finite (results below that are unchanged)
+    eta_lo = jnp.maximum(eta_min / pow2 / scale, 1e-30)
 
     def objective(x):
         return dual(eta_lo + jnp.exp(x[0]), x[1:], Rz, psi, mask, epsilon)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import numbers
 from pathlib import Path
 
 import jax
@@ -379,8 +380,14 @@ class Learner:
         bad = [k for k in ("u", "theta", "r") if not np.all(np.isfinite(arrays.get(k, 0.0)))]
         if bad:
             raise ValueError(f"{path}: non-finite values in {bad}: the file was altered")
-        ue = meta["config"]["update_every"]
-        if not (0 <= meta["told"] <= meta["asked"] <= ue) or meta["i"] < 0:
+        try:
+            ue = meta["config"]["update_every"]
+            # files saved before max_episodes had to be a multiple were rounded up
+            meta["config"]["max_episodes"] = -(-meta["config"]["max_episodes"] // ue) * ue
+            counters_ok = 0 <= meta["told"] <= meta["asked"] <= ue and meta["i"] >= 0
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"{path}: the file's settings are incomplete ({err!r})") from None
+        if not counters_ok:
             raise ValueError(
                 f"{path}: inconsistent counters (asked {meta['asked']}, told {meta['told']}, "
                 f"updates {meta['i']}, update_every {ue})"
@@ -410,6 +417,8 @@ class Learner:
 
 def _reward_value(reward, dtype) -> float:
     """One finite real number that ``dtype`` can hold, or a ValueError naming it."""
+    if isinstance(reward, numbers.Real) and not isinstance(reward, bool):
+        reward = float(reward)  # Fraction, Decimal-free reals, NumPy scalars
     try:
         r = np.asarray(reward)
     except Exception:
@@ -423,9 +432,12 @@ def _reward_value(reward, dtype) -> float:
     r = float(r.reshape(()))
     if not math.isfinite(r):
         raise ValueError(f"reward {r} is not finite; the learner's state is unchanged")
-    if abs(r) > float(np.finfo(dtype).max):
+    # The solvers scale by a power of two near max |r| and need head room above it
+    # (measured: float32 rewards of 1e38 solve, 2e38 gives NaN weights).
+    limit = float(np.finfo(dtype).max) / 32
+    if abs(r) > limit:
         raise ValueError(
-            f"reward {r:g} overflows the learner's {np.dtype(dtype).name} (largest "
-            f"{np.finfo(dtype).max:g}); rescale the rewards or enable float64"
+            f"reward {r:g} is beyond the learner's {np.dtype(dtype).name} range (|r| ≤ "
+            f"{limit:.3g}); rescale the rewards or enable float64"
         )
     return r

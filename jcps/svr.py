@@ -137,7 +137,9 @@ def fit(
     # and the squares of rewards near 1e20 cannot overflow float32.
     y_max = jnp.max(jnp.where(mask, jnp.abs(y), 0.0))
     p2 = jnp.where(
-        jnp.isfinite(y_max) & (y_max > 0), jnp.ldexp(jnp.ones((), dtype), jnp.frexp(y_max)[1]), 1.0
+        jnp.isfinite(y_max) & (y_max > 0),
+        jnp.ldexp(jnp.ones((), dtype), jnp.frexp(y_max)[1] - 1),
+        1.0,
     )
     y_mean = jnp.sum(jnp.where(mask, y / p2, 0.0)) / n * p2
     y_std = jnp.sqrt(jnp.sum(jnp.where(mask, ((y - y_mean) / p2) ** 2, 0.0)) / n) * p2

@@ -49,9 +49,9 @@ def git_provenance() -> dict:
         top = _git("rev-parse", "--show-toplevel").strip()
         commit = _git("-C", top, "rev-parse", "HEAD").strip()
         outside = ("--", ".", ":(exclude)results")
-        files = _git("-C", top, "diff", "HEAD", "--name-only", *outside).split()
-        untracked = _git("-C", top, "ls-files", "--others", "--exclude-standard", *outside)
-        untracked = untracked.split()
+        files = _git("-C", top, "diff", "HEAD", "--name-only", "-z", *outside).split("\0")
+        untracked = _git("-C", top, "ls-files", "-z", "--others", "--exclude-standard", *outside)
+        files, untracked = [f for f in files if f], [f for f in untracked.split("\0") if f]
         diff = _git("-C", top, "diff", "HEAD", *outside) if files else ""
         for name in untracked:  # new files count too: their names and contents
             diff += f"\n{name}\n" + hashlib.sha256((Path(top) / name).read_bytes()).hexdigest()
@@ -133,8 +133,9 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
         if not (out / name).exists():
             continue
         stored = str(results.load_npz(out / name).get("config_hash"))
-        ok = stored == _config_hash(exp, method, ue)
         entry = manifest.setdefault("configurations", {}).setdefault(name, {})
+        n_dev = entry.get("device_count", manifest.get("device", {}).get("count", 1))
+        ok = stored == _config_hash(exp, method, ue, n_dev)
         entry["stale"] = not ok
         if ok:
             entry["numerics"] = runner.numerics(exp.static(method, ue))
@@ -183,9 +184,12 @@ def start_experiment(
     from jcps import envs, runner
 
     out = Path(out)
-    check_writable(out)
-    for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
-        stale.unlink()
+    if jax.process_index() == 0:  # one process writes (several may share the folder)
+        check_writable(out)
+        for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
+            stale.unlink(missing_ok=True)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
     env = envs.make(exp.env, **exp.env_kwargs)
     dtype = jnp.dtype(exp.dtype)
     points = exp.grid_points
@@ -289,11 +293,18 @@ def start_experiment(
                 warnings.warn(f"{path} is unreadable ({err}); recomputing it", stacklevel=2)
                 stored = {}
             if str(stored.get("config_hash")) == digest:
-                if name not in manifest["configurations"] and "manifest_entry" in stored:
-                    # killed between the file and the manifest: the file carries its entry
+                entry = manifest["configurations"].get(name, {})
+                if "manifest_entry" in stored and (
+                    entry.get("config_hash") != digest or entry.get("stale")
+                ):
+                    # killed between the file and the manifest (or the entry is an older
+                    # file's): the file carries its own entry
                     manifest["configurations"][name] = json.loads(str(stored["manifest_entry"]))
                 continue
-            if str(stored.get("config_hash")) == _config_hash(exp, method, ue, 1) and n_dev > 1:
+            entry = manifest["configurations"].get(name, {})
+            stored_devices = entry.get("device_count", earlier.get("device", {}).get("count", 1))
+            one_device = str(stored.get("config_hash")) == _config_hash(exp, method, ue, 1)
+            if one_device and n_dev > 1 and stored_devices == 1:
                 raise ValueError(
                     f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
                     "float32 runs differ between shard shapes, so resuming would mix "

@@ -5,6 +5,7 @@ it was (issue 21)."""
 import json
 import os
 import zipfile
+from fractions import Fraction
 from pathlib import Path
 
 import jax
@@ -196,8 +197,9 @@ def test_learner_rejects_an_empty_box_and_bad_rewards():
         learner().ask(context=[[3.0], [4.0]])
     from jcps.learner import _reward_value
 
-    with pytest.raises(ValueError, match="overflows the learner's float32"):
-        _reward_value(1e39, np.float32)
+    with pytest.raises(ValueError, match="beyond the learner's float32 range"):
+        _reward_value(2e37, np.float32)
+    assert _reward_value(Fraction(3, 2), np.float32) == 1.5  # any real number
 
 
 def test_acreps_on_five_context_dims_is_refused_before_any_memory_is_taken():
