@@ -108,16 +108,18 @@ def load_runs(folder: Path) -> tuple[dict, dict[tuple[str, int], dict[str, np.nd
 
 
 # Test errors below ``error_floor`` are rounding of the rewards near the optimum (in
-# float32 a converged Rastrigin run's error jumps between −2e-9 and 1.2e-6 from one
-# evaluation to the next): the selection, log-scaled areas and plots clip there, so
-# that configurations at the optimum tie instead of ranking by rounding.
+# float32 the paper grid's C-REPS (50, 2) evaluations below 1e-2 from episode 2,000
+# on lie between −1.7e-9 and 1.2e-6, 1st to 99th percentile): the selection,
+# log-scaled areas and plots clip there, so that configurations at the optimum tie
+# instead of ranking by rounding.
 FLOOR_ULPS = 16  # the floor in units of the dtype's eps times the rewards' scale
 LOG_FLOOR = 1e-9  # the floor when nothing about the dtype or the rewards is known
 
 
 def error_floor(dtype: str, reward_scale: float = 1.0) -> float:
     """``FLOOR_ULPS`` · eps(dtype) · max(1, reward_scale): the resolution of a test
-    error V(s) − r near the optimum, where r ≈ V(s) (float32, |V| ≤ 2.5: 4.8e-6)."""
+    error V(s) − r near the optimum, where r ≈ V(s) (float32 Rastrigin, max |V| = 0.33:
+    1.9e-6)."""
     return float(FLOOR_ULPS * np.finfo(dtype).eps * max(1.0, reward_scale))
 
 
