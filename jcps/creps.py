@@ -9,8 +9,9 @@ with sample weights d = softmax((R − Φν)/η) at the optimum. Samples may be 
 
 Solver: g depends on ν only through Φν and on R only up to R → c R + c0 + Φβ
 (η scales with c, ν shifts by β and scales with c, g only shifts), so jcps solves
-an equivalent, well-conditioned problem: Φ replaced by an orthonormal basis ψ of
-its span, R by its least-squares residual on ψ, standardised. That makes one fixed
+an equivalent, well-conditioned problem: Φ centred (the constant direction carries
+no information: the log-mean-exp absorbs it) and replaced by an orthonormal basis ψ
+of its span, R by its least-squares residual on ψ, standardised. That makes one fixed
 budget fit every reward scale (1e-3 … 1e4) and keeps float32 accurate once a
 converging policy's rewards are almost explained by the context. Then damped
 Newton on (t, ν') with η = η_min + exp(t): the small (F + 1)² Hessian is made
@@ -98,9 +99,15 @@ def solve_dual(
     # g depends on ν only through Φν, so any basis of span(Φ) gives the same weights:
     # an orthonormal one (thin SVD of the masked Φ, scaled to ψᵀψ = n I) keeps the
     # Newton system well conditioned (raw quadratic features are nearly collinear).
+    # Centred first: g = ηε + η log mean exp((R − (Φ − Φ̄)ν)/η) exactly, so Φ's
+    # constant direction (the bias feature; every direction where all contexts are
+    # equal) carries no information. Left in, it is a null direction of the Newton
+    # system whose float32 gradient noise was divided by a floored curvature: ν ran
+    # off to ~1e3 and A = R − ψν lost the digits that set KL (|KL − ε| up to 0.24).
     phi_m = jnp.where(mask[:, None], phi, 0.0)
+    phi_m = jnp.where(mask[:, None], phi_m - jnp.sum(phi_m, axis=0) / n, 0.0)
     U, S, Vt = jnp.linalg.svd(phi_m, full_matrices=False)
-    keep = S > 1e-6 * S[0]
+    keep = S > 1e-6 * jnp.maximum(S[0], jnp.finfo(dtype).tiny)
     psi = jnp.where(keep, U * jnp.sqrt(n), 0.0)
     # R → R − m − ψc (the least-squares baseline) is the exact shift ν → ν − c of
     # the dual; it removes the context-dependent part of the rewards, which a

@@ -640,7 +640,7 @@ def make_core(static: Static, env: Env) -> Core:
 # configuration's hash that uses it, so that ``--resume`` reruns it instead of mixing.
 # svr 2: ADMM on the Nyström primal (was FISTA on the dual, 300 steps, 64 landmarks).
 # creps 2: damped Newton on the dual (version 1 stalled where the weights collapse).
-NUMERICS = {"svr": 2, "creps": 2}
+NUMERICS = {"svr": 2, "creps": 3}
 
 
 def numerics(static: Static) -> dict:

@@ -112,3 +112,23 @@ def test_updates_where_the_weights_collapse_reach_the_optimum():
         _, _, _, g_ref = reference.solve_creps_dual(R.astype(float), phi.astype(float), 2.0)
         assert abs(float(info.kl) - 2.0) < 0.05, float(info.kl)
         assert float(info.dual_value) - g_ref < 1e-3 * (1.0 + abs(g_ref))
+
+
+@pytest.mark.parametrize("F", [1, 11])
+def test_float32_kl_meets_epsilon_at_the_99th_percentile(F):
+    """Issue 21's target, |KL − ε| ≤ 0.02 at the 99th percentile in float32, on 300
+    random fits with all-equal contexts (F = 1: only the constant feature) and with a
+    constant plus 10 random features, rewards scaled 1e-2 … 1e2. Before the features
+    were centred, the constant direction was a null direction of the Newton system and
+    the 99th percentile was 0.08–0.16 (benchmarks.numerics)."""
+    rng = np.random.default_rng(F)
+    B, n = 300, 200
+    R = rng.normal(size=(B, n)) * 10.0 ** rng.uniform(-2, 2, (B, 1))
+    phi = np.concatenate([np.ones((B, n, 1)), rng.normal(size=(B, n, F - 1))], 2)
+    eps = rng.choice([0.5, 1.0, 2.0], size=B)
+    batched = jax.jit(jax.vmap(lambda R, p, e: creps.solve_dual(R, p, jnp.ones(n, bool), e)))
+    _, info = batched(*(jnp.asarray(x, jnp.float32) for x in (R, phi, eps)))
+    free = ~np.asarray(info.eta_at_bound)
+    miss = np.abs(np.asarray(info.kl) - eps)[free]
+    assert free.sum() > 250
+    assert np.quantile(miss, 0.99) <= 0.02, np.quantile(miss, 0.99)
