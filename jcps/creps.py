@@ -37,11 +37,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
 ETA_START = 1.0  # in standardised reward units
-N_LINESEARCH = 16  # step sizes 1, 1/2, ..., 2^-15
+N_LINESEARCH = 12  # step sizes 1, 1/2, ..., 2^-11
 # Damping of the Newton system, relative to the largest curvature: every iteration
 # tries each (step size, damping) pair at once and keeps the best that satisfies
 # Armijo's rule (docs/decisions.md, "C-REPS dual solver").
-DAMPING = (0.0, 1e-6, 1e-4, 1e-2, 1.0)
+DAMPING = (0.0, 1e-2)
 
 
 class DualSolution(NamedTuple):
