@@ -30,6 +30,7 @@ Example:
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -73,6 +74,9 @@ def weights(eta, nu, R, phi, mask):
     return jax.nn.softmax(jnp.where(mask, A / eta, -jnp.inf))
 
 
+# Jitted with its static budget: eager calls (as in the example above) compile once per
+# shape instead of once per call (issue 21: ~400 eager calls exhausted the memory maps).
+@partial(jax.jit, static_argnames=("n_iter",))
 def solve_dual(
     R: Float[Array, " n"],
     phi: Float[Array, "n F"],

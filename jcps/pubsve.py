@@ -30,6 +30,7 @@ Example:
 from __future__ import annotations
 
 import os
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -74,6 +75,9 @@ def kernel_width(s: Float[Array, "n M"], mask: Bool[Array, " n"]):
     return 10.0 * jnp.maximum(d_bar, 1e-6)
 
 
+# Jitted with the static budget and implementation (compiled once per shape, not per
+# eager call); ``impl`` is resolved when it compiles.
+@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
 def fit(
     s: Float[Array, "n M"],
     r: Float[Array, " n"],
@@ -184,6 +188,7 @@ def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     return model.shift + b + rbf(model.gamma, s, model.s) @ model.lam
 
 
+@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
 def incremental_fit(
     previous: PubsveModel,
     s_new: Float[Array, "k M"],

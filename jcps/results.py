@@ -107,6 +107,57 @@ def load_runs(folder: Path) -> tuple[dict, dict[tuple[str, int], dict[str, np.nd
     return manifest, runs
 
 
+def load(folder: Path, metric: str = "test_error"):
+    """A results folder as one tidy long table: a row per method × configuration × run
+    × evaluation.
+
+    Columns: ``method``, ``update_every``, one per grid key of the experiment (e.g.
+    ``epsilon``), ``run``, ``episode`` and ``metric``'s value (column named after it).
+    ``test_error`` is evaluated before the first update and after each (SPEC §8), so
+    the final errors are the rows at the largest episode; a per-update metric
+    (``kl``, ``eta``, ``ess``, …) gets the episode at the end of its update.
+
+    Returns a ``pandas.DataFrame`` where pandas is installed, else a dict of NumPy
+    columns of equal length.
+
+    Example:
+        >>> t = load("results/paper/catapult")  # doctest: +SKIP
+        >>> final = t[t.episode == t.episode.max()]  # doctest: +SKIP
+    """
+    manifest, runs = load_runs(folder)
+    grid_keys = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    parts: dict[str, list[np.ndarray]] = {}
+    for (method, ue), arrays in runs.items():
+        if metric not in arrays:
+            raise ValueError(f"{folder}: no metric {metric!r} in {config_file(method, ue)}")
+        value = np.asarray(arrays[metric])
+        episodes = np.asarray(arrays["episodes"])
+        if value.ndim != 3 or value.shape[2] not in (len(episodes), len(episodes) - 1):
+            raise ValueError(
+                f"{folder}: {metric!r} has shape {value.shape}; load() takes metrics of "
+                "shape [configurations, runs, evaluations or updates]"
+            )
+        if value.shape[2] == len(episodes) - 1:  # one per update: the episode it ends at
+            episodes = episodes[1:]
+        G, R, E = value.shape
+        columns = {
+            "method": np.full(G * R * E, method),
+            "update_every": np.full(G * R * E, ue),
+            **{k: np.repeat(np.asarray(arrays[k]), R * E) for k in grid_keys},
+            "run": np.tile(np.repeat(np.arange(R), E), G),
+            "episode": np.tile(episodes, G * R),
+            metric: value.reshape(-1),
+        }
+        for k, v in columns.items():
+            parts.setdefault(k, []).append(v)
+    table = {k: np.concatenate(v) for k, v in parts.items()}
+    try:
+        import pandas
+    except ModuleNotFoundError:
+        return table
+    return pandas.DataFrame(table)
+
+
 # Test errors below ``error_floor`` are rounding of the rewards near the optimum (in
 # float32 the paper grid's C-REPS (50, 2) evaluations below 1e-2 from episode 2,000
 # on lie between −1.7e-9 and 1.2e-6, 1st to 99th percentile): the selection,

@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -104,6 +105,8 @@ def _prox(v, t, epsilon, C, mask):
     return beta, mu
 
 
+# Jitted with its static budget: compiled once per shape, not per eager call.
+@partial(jax.jit, static_argnames=("n_iter",))
 def fit(
     s: Float[Array, "n M"],
     y: Float[Array, " n"],

@@ -304,6 +304,25 @@ def test_resume_recomputes_a_corrupted_file_and_rebuilds_a_lost_manifest(tmp_pat
     assert mode == 0o666 & ~umask
 
 
+# --- 6. public kernels compile once per shape ---------------------------------------
+
+
+def test_eager_kernel_calls_compile_once_per_shape():
+    """Eager calls (as the docstrings show them) reuse one compilation: before, every
+    call of ``creps.solve_dual``, ``pubsve.fit`` or ``svr.fit`` traced and compiled
+    its loops anew, and ~400 calls exhausted the process's memory maps."""
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        s = jnp.asarray(rng.uniform(size=(30, 1)), jnp.float32)
+        r = jnp.asarray(rng.normal(size=30), jnp.float32)
+        mask = jnp.ones(30, bool)
+        creps.solve_dual(r, jnp.ones((30, 1), jnp.float32), mask, 0.5)
+        pubsve.fit(s, r, mask, 100.0, 1.0, max_sweeps=20)
+        svr.fit(s, r, mask, 1.0, n_iter=10)
+    for f in (creps.solve_dual, pubsve.fit, svr.fit):
+        assert f._cache_size() == 1, f
+
+
 # --- 7. checkpoints ----------------------------------------------------------------------
 
 
