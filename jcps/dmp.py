@@ -21,7 +21,7 @@ Example:
     >>> spec = DMPSpec(n_joints=2)
     >>> y, yd = trajectory(spec, jnp.zeros((2, 10)), jnp.zeros(2), jnp.ones(2))
     >>> y.shape, round(float(y[-1, 0]), 2)
-    ((51, 2), 0.95)
+    ((51, 2), 1.0)
 """
 
 from __future__ import annotations

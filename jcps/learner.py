@@ -15,7 +15,7 @@ Example (the catapult's reward stands in for a robot):
     ...                   features="nystroem", update_every=50, max_episodes=100)
     >>> for _ in range(100):
     ...     s, theta = learner.ask()
-    ...     learner.tell(catapult.shoot(s, theta))
+    ...     metrics = learner.tell(catapult.shoot(s, theta))  # a dict after each update
     >>> learner.n_updates_done
     2
 

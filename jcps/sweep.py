@@ -73,7 +73,7 @@ def _git_commit(git: dict) -> str:
 
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "numpy", "scipy", "scikit-learn", "optax", "mujoco", "mujoco-mjx"):
+    for pkg in ("jax", "jaxlib", "numpy", "scipy", "mujoco", "mujoco-mjx"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:

@@ -23,7 +23,9 @@ Inside jit a non-finite weight vector gets the finite penalty ``PENALTY``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 from pathlib import Path
 
 import jax
@@ -84,11 +86,20 @@ def landing_point(pos, vel):
     return pos[:2] + vel[:2] * t
 
 
+def _mjx():
+    """``mujoco.mjx``, imported without the two "Failed to import warp" lines that
+    mujoco-mjx prints to stdout where the Warp backend is not installed (jcps uses
+    MJX's JAX backend only)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
 @functools.lru_cache(maxsize=4)
 def _sim(dtype_name: str):
     import mujoco
-    from mujoco import mjx
 
+    mjx = _mjx()
     model = load_model()
     dtype = jnp.dtype(dtype_name)
     with jax.ensure_compile_time_eval():  # built once, outside any trace
@@ -115,8 +126,7 @@ def _rollout(w_flat, n_control_steps: int):
 
 
 def _rollout_mjx(w_flat, n_control_steps: int):
-    from mujoco import mjx
-
+    mjx = _mjx()
     mx, site, body = _sim(jnp.dtype(w_flat.dtype).name)
     targets = joint_targets(w_flat)
     d = mjx.make_data(mx)

@@ -42,11 +42,6 @@ VELOCITY_PENALTY = 0.5
 PENALTY = -50.0
 
 
-def surface(x):
-    """Terrain height at x (flat at the last point's height beyond it)."""
-    return jnp.interp(x, jnp.asarray(TERRAIN[:, 0]), jnp.asarray(TERRAIN[:, 1]))
-
-
 def _segments(dtype):
     x0 = jnp.asarray(TERRAIN[:, 0], dtype)
     y0 = jnp.asarray(TERRAIN[:, 1], dtype)

@@ -9,8 +9,8 @@ The upper reward boundary is V(s) = sᵀ V s / (10 M), reached at a = a_opt(s).
 
 Example:
     >>> env = make(seed=0)
-    >>> s = env.test_contexts[0]
-    >>> bool(abs(env.reward(s, optimum(env.params, s)) - env.test_optimum[0]) < 1e-5)
+    >>> s = env.test_contexts[0].astype("float32")
+    >>> bool(abs(env.reward_fn(s, optimum(env.params, s)) - env.test_optimum[0]) < 1e-5)
     True
 """
 
