@@ -1,14 +1,18 @@
 """Figures from stored results: ``python -m jcps.figures RESULTS_DIR [...] --out DIR``.
 
 Reads only the results format (``jcps.results``); never imports JAX and never
-reruns anything. Each figure is written as PNG and PDF. Figures drawn from a
-reduced profile say so in their title.
+reruns anything. Each figure is written as PNG and PDF; Fig. 4(a) is rendered by
+MuJoCo (``jcps.render``) and also written as a GIF, or drawn as a stick figure
+where no OpenGL context can be made. Figures drawn from a reduced profile say so
+in their title.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -18,7 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from jcps import results
+from jcps import render, results  # render first: it picks MUJOCO_GL before mujoco loads
 
 LABELS = {
     "creps": "C-REPS",
@@ -293,9 +297,67 @@ def active_selection(folder: Path, out: Path, stem: str) -> list[Path]:
     return _save(fig, out, stem)
 
 
-def arm_throw(folder: Path, out: Path, stem: str) -> list[Path]:
-    """Fig. 4(a): the arm's geometry along the initial throw, side and top views."""
+def _throw_rows(folder: Path, d: dict) -> tuple[list | None, str]:
+    """Fig. 4(a)'s rows for ``render.render_fig4a`` and the title, or (None, reason)."""
+    try:
+        [initial] = render.throws_from_arrays(d)
+    except KeyError:
+        return None, "arm_throw.npz predates the stored joint positions (rerun the arm sweep)"
+    rows = [("initial throw", initial, [])]
+    title = "6-DOF arm (MuJoCo model of jcps, rendered offscreen): the initial throw"
+    path = Path(folder) / "arm_learned_throw.npz"
+    if path.exists():
+        stored = results.load_npz(path)
+        learned = render.throws_from_arrays(stored)
+        best = json.loads(str(stored["run"]))
+        label = LABELS.get(best["method"], best["method"])
+        grid = ", ".join(
+            f"{'ε' if k == 'epsilon' else k} = {v:g}"
+            for k, v in best.items()
+            if k not in ("method", "update_every", "run", "final_test_error")
+        )
+        rows.append((f"learned ({label})", learned[0], learned[1:]))
+        title += (
+            f" and the learned policy at {len(learned)} targets (blue; landing points dark"
+            f" red): {label}, update every {best['update_every']}, {grid}, its best run"
+            f" (final test error {best['final_test_error']:.3f} m)"
+        )
+        if (Path(folder) / "manifest.json").exists():
+            title += "\n" + _scale_note(results.load_json(Path(folder) / "manifest.json"))
+    return rows, title
+
+
+def arm_throw(
+    folder: Path, out: Path, stem: str, frame_size: tuple[int, int] = render.FRAME_SIZE
+) -> list[Path]:
+    """Fig. 4(a): the arm rendered by MuJoCo along the initial throw and, where
+    ``arm_learned_throw.npz`` exists, the best learned throw: a still (PNG, PDF)
+    and an animation (GIF). Where rendering is impossible (no OpenGL context, an
+    old ``arm_throw.npz``), a warning says why and ``arm_sticks`` draws it.
+    ``frame_size``: (height, width) of one rendered frame in pixels."""
     d = results.load_npz(Path(folder) / "arm_throw.npz")
+    rows, title = _throw_rows(folder, d)
+    images, reason = None, title
+    if rows is not None:
+        try:  # a figure step must never fail because of OpenGL
+            images, reason = render.render_fig4a(rows, frame_size)
+        except Exception as err:  # any failure of any GL backend means: fall back
+            reason = f"{type(err).__name__}: {err}"
+        if images is None:
+            reason = (
+                f"{reason.rstrip('.')}. Offscreen rendering needs an OpenGL context: set"
+                " MUJOCO_GL=egl (or osmesa) before mujoco is imported"
+            )
+    if images is None:
+        warnings.warn(f"Fig. 4(a) not rendered: {reason}; drawing the arm as sticks", stacklevel=2)
+        return arm_sticks(d, out, stem)
+    gif = render.write_gif(images.frames, Path(out) / f"{stem}.gif")
+    return [*_save(render.still_figure(images, title), out, stem), gif]
+
+
+def arm_sticks(d: dict, out: Path, stem: str) -> list[Path]:
+    """Fig. 4(a) without OpenGL: the arm's geometry along the initial throw as
+    sticks, side and top views."""
     frames, k_rel, flight = d["frames"], int(d["release_step"]), d["flight"]
     lo, hi = d["context_low"], d["context_high"]
     fig, (side, top) = plt.subplots(1, 2, figsize=(7.0, 3.0), width_ratios=[1.4, 1])

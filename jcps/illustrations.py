@@ -1,18 +1,31 @@
-"""Data for the paper's illustration of incremental PUBSVE (Fig. 1), from the real code.
+"""Data for the paper's illustrations, from the real code: incremental PUBSVE
+(Fig. 1) and the arm's learned throws (Fig. 4(a)).
 
-Toy task: the best reward V(s) = 1 + ½ sin(2πs) on s ∈ [0, 1]; each iteration draws
+Fig. 1's toy task: the best reward V(s) = 1 + ½ sin(2πs) on s ∈ [0, 1]; each iteration draws
 new samples uniformly from the band of width 1.5 below V (the figure's "white area").
 Every iteration fits PUBSVE on the new samples plus the previous support vectors
 (``pubsve.incremental_fit``) and the SVR on all samples so far (``svr.fit``).
+
+Fig. 4(a)'s learned throws: the final policy mean of the best arm run at a few
+targets, replayed in C MuJoCo (``jcps.envs.arm.throw_record``) for
+``jcps.render``; computed after the arm sweep, because the figures never compute.
 """
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import pubsve, svr
+from jcps import features, pubsve, results, svr
+
+# Fig. 4(a)'s targets of the learned throws, inside the target area [-3, 3] x [3, 6]
+# and away from the initial throw's landing point near its centre; the first is
+# animated.
+ARM_TARGETS = np.array([[1.5, 5.25], [-1.5, 5.25], [-1.5, 3.75], [1.5, 3.75]])
 
 
 def true_boundary(s):
@@ -77,10 +90,79 @@ def pubsve_iterations(
 
 def write(folder, **kwargs) -> None:
     """Compute the illustration and store it as ``folder/iterations.npz``."""
-    from pathlib import Path
-
-    from jcps import results
-
     with jax.default_matmul_precision("highest"):
         data = pubsve_iterations(**kwargs)
     results.save_npz(Path(folder) / "iterations.npz", **data)
+
+
+def arm_best_run(folder: Path) -> dict | None:
+    """The arm run whose policy Fig. 4(a) shows learned: of each method's picked
+    configuration (the selection protocol, as in Fig. 4(b)), the run with the
+    lowest final test error; the lowest over the methods. None without runs.
+
+    Returns:
+        The configuration's row (method, update_every, grid values) with ``run``,
+        ``final_test_error`` and its final policy's ``W`` [N, F].
+    """
+    manifest, runs = results.load_runs(folder)
+    picks = [r for r in results.summarise(manifest, runs) if r["best"]]
+    best = None
+    for row, err, _, g in results.config_rows(manifest, runs):
+        if not any(all(p[k] == v for k, v in row.items()) for p in picks):
+            continue
+        final = err[:, -1]
+        i = int(np.nanargmin(final))
+        if best is None or final[i] < best["final_test_error"]:
+            W = runs[(row["method"], row["update_every"])]["W"][g, i]
+            best = dict(row, run=i, final_test_error=float(final[i]), W=np.asarray(W))
+    return best
+
+
+def arm_learned_throws(folder: Path, targets: np.ndarray = ARM_TARGETS) -> dict[str, np.ndarray]:
+    """The best arm run's throws at ``targets`` [K, 2], stacked ``throw_record``s.
+
+    The policy mean W φ(s) with the run's own feature map on the normalised
+    target, clipped to the action box as in the runner, then the whole 200 ms
+    movement replayed in C MuJoCo.
+
+    Raises:
+        ValueError: for Nyström features (their landmarks are not stored) or a
+            folder without runs.
+    """
+    from jcps.envs import arm
+
+    manifest = results.load_json(Path(folder) / "manifest.json")
+    f = manifest["config"]["features"]
+    spec = features.FeatureSpec(
+        f["name"], arm.CONTEXT_LOW.shape[0], f.get("n_components", 10), f.get("gamma", 10.0)
+    )
+    if spec.name == "nystroem":
+        raise ValueError("arm: Nyström landmarks are not stored; no learned throw to replay")
+    best = arm_best_run(folder)
+    if best is None:
+        raise ValueError(f"{folder}: no arm runs")
+    W = best.pop("W").astype(np.float64)
+    model = arm.load_model()
+    records = []
+    for s in np.asarray(targets, float):
+        u = (s - arm.CONTEXT_LOW) / (arm.CONTEXT_HIGH - arm.CONTEXT_LOW)
+        phi = np.asarray(features.apply(spec, None, jnp.asarray(u)), np.float64)
+        w = np.clip(W @ phi, -arm.WEIGHT_LIMIT, arm.WEIGHT_LIMIT)
+        records.append(arm.throw_record(w, model))
+    out = {k: np.stack([r[k] for r in records]) for k in records[0]}
+    return out | dict(target=np.asarray(targets, float), run=np.array(json.dumps(best)))
+
+
+def write_arm_throws(folder: Path) -> Path | None:
+    """Store ``arm_learned_throws`` as ``folder/arm_learned_throw.npz``; None (and
+    a note on stderr) where there is nothing to replay."""
+    import sys
+
+    try:
+        data = arm_learned_throws(folder)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"Fig. 4(a): no learned throw: {err}", file=sys.stderr)
+        return None
+    path = Path(folder) / "arm_learned_throw.npz"
+    results.save_npz(path, **data)
+    return path

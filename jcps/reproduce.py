@@ -64,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{exp.name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
     finally:  # after a failure, drop the compilations not yet started
         pool.shutdown(wait=False, cancel_futures=True)
+    if (root / "arm" / "manifest.json").exists():  # Fig. 4(a)'s learned throws
+        illustrations.write_arm_throws(root / "arm")
     made = figures.draw_all(root, root / "figures")
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
     md, _ = report.write(root)

@@ -8,3 +8,9 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+# MuJoCo picks its OpenGL backend when first imported (test_arm.py imports it at
+# collection): choose EGL now, where the user has not, so that test_render.py renders.
+from jcps import render  # noqa: E402
+
+render.default_gl_backend()

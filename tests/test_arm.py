@@ -110,3 +110,19 @@ def test_vmap_over_throws_equals_a_loop(mjx_throws):
     pos, vel = jax.jit(jax.vmap(arm.release_state))(jnp.asarray(WEIGHTS))
     np.testing.assert_allclose(np.asarray(pos), np.asarray(mjx_throws[1]), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.asarray(vel), np.asarray(mjx_throws[2]), rtol=1e-12, atol=1e-11)
+
+
+def test_throw_record_replays_the_c_simulator(model):
+    """Fig. 4(a)'s record: the 200 ms of joint positions of ``release_state_c``,
+    the flight from the release state to the ground, and its landing point."""
+    w = WEIGHTS[1]
+    rec = arm.throw_record(w, model)
+    pos, vel, q_release = arm.release_state_c(model, w)
+    _, _, q_full = arm.release_state_c(model, w, arm.DMP.n_steps)
+    np.testing.assert_array_equal(rec["qpos"], q_full)
+    np.testing.assert_array_equal(rec["qpos"][: arm.RELEASE_STEP + 1], q_release)
+    np.testing.assert_array_equal(rec["flight"][0], pos)
+    np.testing.assert_array_equal(rec["release_vel"], vel)
+    assert abs(rec["flight"][-1, 2]) < 1e-9  # on the ground at flight_time
+    np.testing.assert_allclose(rec["flight"][-1, :2], rec["landing"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec["landing"], arm.landing_point_np(pos, vel), rtol=0, atol=0)

@@ -252,42 +252,68 @@ def landing_point_np(pos, vel) -> np.ndarray:
     return np.asarray(pos[:2]) + np.asarray(vel[:2]) * t
 
 
-def figure_data() -> dict[str, dict[str, np.ndarray]]:
-    """Fig. 4(a): the arm's geometry along the initial throw and the ball's flight.
+def flight_time(pos, vel) -> float:
+    """Seconds from the release at pos [3] with velocity vel [3] to z = 0."""
+    z = max(float(pos[2]), 0.0)
+    return float((vel[2] + np.sqrt(vel[2] ** 2 + 2 * GRAVITY * z)) / GRAVITY)
 
-    C MuJoCo, 200 ms: the joint chain's positions at every control step, the ball
-    from the hand to the release and its ballistic flight to the ground.
+
+def throw_record(w_flat, model=None, n_flight: int = 60) -> dict[str, np.ndarray]:
+    """One throw replayed in C MuJoCo (float64), as the figures store and render it.
+
+    Args:
+        w_flat: DMP weights (60,).
+        model: the arm's ``mujoco.MjModel`` (loaded if None).
+        n_flight: points of the ballistic flight, equally spaced in time.
+
+    Returns:
+        ``qpos`` [51, 6] (joint positions per 4 ms control step, the start pose
+        first), ``release_step``, ``dt`` (the control period), ``release_pos``,
+        ``release_vel`` [3], ``flight`` [n_flight, 3] (the ball from the release
+        to the ground), ``flight_time`` (s) and ``landing`` (x, y).
+    """
+    model = load_model() if model is None else model
+    pos, vel, _ = release_state_c(model, w_flat)
+    _, _, qpos = release_state_c(model, w_flat, DMP.n_steps)
+    t_land = flight_time(pos, vel)
+    t = np.linspace(0.0, t_land, n_flight)[:, None]
+    flight = pos + vel * t + np.array([0.0, 0.0, -0.5 * GRAVITY]) * t**2
+    return dict(
+        qpos=qpos,
+        release_step=np.array(RELEASE_STEP),
+        dt=np.array(DMP.dt),
+        release_pos=pos,
+        release_vel=vel,
+        flight=flight,
+        flight_time=np.array(t_land),
+        landing=landing_point_np(pos, vel),
+    )
+
+
+def figure_data() -> dict[str, dict[str, np.ndarray]]:
+    """Fig. 4(a): the initial throw (``throw_record``), the joint chain's positions
+    at every control step (the stick figure drawn where no OpenGL context can be
+    made) and the target area.
     """
     import mujoco
 
     model = load_model()
     data = mujoco.MjData(model)
-    targets = np.asarray(joint_targets(jnp.asarray(initial_weights())), np.float64)
-    data.qpos[:] = targets[0]
-    mujoco.mj_forward(model, data)
+    record = throw_record(initial_weights(), model)
     chain = [
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)
         for b in ("base", "upper_arm", "forearm", "wrist", "hand")
     ]
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ball")
-    frames = [np.vstack([data.xpos[chain], data.site_xpos[site]])]
-    for k in range(1, DMP.n_steps + 1):
-        data.ctrl[:] = targets[k]
-        for _ in range(SUBSTEPS):
-            mujoco.mj_step(model, data)
-        mujoco.mj_forward(model, data)
+    frames = []
+    for q in record["qpos"]:  # body and site positions depend on qpos only
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
         frames.append(np.vstack([data.xpos[chain], data.site_xpos[site]]))
-    pos, vel, _ = release_state_c(model, initial_weights())
-    land = landing_point_np(pos, vel)
-    t_land = (vel[2] + np.sqrt(vel[2] ** 2 + 2 * GRAVITY * max(pos[2], 0.0))) / GRAVITY
-    t = np.linspace(0.0, t_land, 60)[:, None]
-    flight = pos + vel * t + np.array([0.0, 0.0, -0.5 * GRAVITY]) * t**2
     return {
         "arm_throw": dict(
+            record,
             frames=np.array(frames),  # [51, 6, 3]: base … hand, then the ball
-            release_step=np.array(RELEASE_STEP),
-            flight=flight,
-            landing=land,
             context_low=CONTEXT_LOW,
             context_high=CONTEXT_HIGH,
         )
