@@ -75,21 +75,8 @@ def kernel_width(s: Float[Array, "n M"], mask: Bool[Array, " n"]):
     return 10.0 * jnp.maximum(d_bar, 1e-6)
 
 
-# Jitted with the static budget and implementation (compiled once per shape, not per
-# eager call); ``impl`` is resolved when it compiles.
-@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
-def fit(
-    s: Float[Array, "n M"],
-    r: Float[Array, " n"],
-    mask: Bool[Array, " n"],
-    H,
-    gamma,
-    omega=1.0,
-    tol=1e-6,
-    max_sweeps: int = 500,
-    lam0: Float[Array, " n"] | None = None,
-    impl: str = "auto",
-) -> tuple[PubsveModel, PubsveInfo]:
+def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=None,
+        impl: str = "auto"):  # fmt: skip
     """Solve the PUBSVE dual by projected SOR on the unmasked samples.
 
     Args:
@@ -106,9 +93,29 @@ def fit(
             "pallas" on a GPU, "xla" elsewhere (the environment variable
             ``JCPS_PUBSVE_IMPL=xla|pallas`` overrides it). The two agree to rounding.
 
+    ``impl`` is resolved on every call (``JCPS_PUBSVE_IMPL`` included); the jitted
+    solver compiles once per shape and implementation, not once per eager call.
+
     Returns:
         ``(PubsveModel, PubsveInfo)``; never raises inside jit.
     """
+    return _fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl=_resolve(impl))
+
+
+@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
+def _fit(
+    s: Float[Array, "n M"],
+    r: Float[Array, " n"],
+    mask: Bool[Array, " n"],
+    H,
+    gamma,
+    omega=1.0,
+    tol=1e-6,
+    max_sweeps: int = 500,
+    lam0: Float[Array, " n"] | None = None,
+    impl: str = "auto",
+) -> tuple[PubsveModel, PubsveInfo]:
+    """``fit`` jitted, with ``impl`` already resolved."""
     dtype = r.dtype
     n = s.shape[0]
     shift = jnp.min(jnp.where(mask, r, jnp.inf))
@@ -188,8 +195,17 @@ def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     return model.shift + b + rbf(model.gamma, s, model.s) @ model.lam
 
 
+def incremental_fit(previous, s_new, r_new, mask_new, H, gamma, omega=1.0, tol=1e-6,
+                    max_sweeps: int = 500, impl: str = "auto"):  # fmt: skip
+    """Train on the new samples plus ``previous``'s support vectors (paper §3.3;
+    ``_incremental_fit``'s docstring); ``impl`` is resolved on every call."""
+    return _incremental_fit(
+        previous, s_new, r_new, mask_new, H, gamma, omega, tol, max_sweeps, impl=_resolve(impl)
+    )
+
+
 @partial(jax.jit, static_argnames=("max_sweeps", "impl"))
-def incremental_fit(
+def _incremental_fit(
     previous: PubsveModel,
     s_new: Float[Array, "k M"],
     r_new: Float[Array, " k"],

@@ -312,6 +312,7 @@ def test_eager_kernel_calls_compile_once_per_shape():
     call of ``creps.solve_dual``, ``pubsve.fit`` or ``svr.fit`` traced and compiled
     its loops anew, and ~400 calls exhausted the process's memory maps."""
     rng = np.random.default_rng(0)
+    sizes = None
     for _ in range(3):
         s = jnp.asarray(rng.uniform(size=(30, 1)), jnp.float32)
         r = jnp.asarray(rng.normal(size=30), jnp.float32)
@@ -319,8 +320,9 @@ def test_eager_kernel_calls_compile_once_per_shape():
         creps.solve_dual(r, jnp.ones((30, 1), jnp.float32), mask, 0.5)
         pubsve.fit(s, r, mask, 100.0, 1.0, max_sweeps=20)
         svr.fit(s, r, mask, 1.0, n_iter=10)
-    for f in (creps.solve_dual, pubsve.fit, svr.fit):
-        assert f._cache_size() == 1, f
+        now = [f._cache_size() for f in (creps.solve_dual, pubsve._fit, svr.fit)]
+        assert sizes is None or now == sizes, (sizes, now)  # no new compilation
+        sizes = now
 
 
 # --- 7. checkpoints ----------------------------------------------------------------------

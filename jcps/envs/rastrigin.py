@@ -8,8 +8,9 @@ z = Λ¹⁰ T_asy^0.2(T_osz(x − x_opt)), f3 = 10 (D − Σ cos 2π z_i) + ‖z
 The upper reward boundary is V(s) = sᵀ V s / (10 M), reached at a = a_opt(s).
 
 Example:
+    >>> import jax.numpy as jnp
     >>> env = make(seed=0)
-    >>> s = env.test_contexts[0].astype("float32")
+    >>> s = jnp.asarray(env.test_contexts[0])  # JAX's default float dtype
     >>> bool(abs(env.reward_fn(s, optimum(env.params, s)) - env.test_optimum[0]) < 1e-5)
     True
 """
