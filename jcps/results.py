@@ -345,9 +345,11 @@ def provenance(manifest: dict) -> dict:
         "simulator": simulator,
         "solvers": solvers or ["unrecorded"],
         "solvers_complete": bool(numerics) and all(numerics.values()),
-        "commit": git.get("commit"),
-        "dirty": git.get("dirty"),
-        "diff_sha256": git.get("diff_sha256"),
+        # a device sweep's "dirty" tree that ``sweep --verify`` matched to a commit
+        "commit": git.get("resolved_commit") or git.get("commit"),
+        "dirty": False if git.get("resolved_commit") else git.get("dirty"),
+        "diff_sha256": None if git.get("resolved_commit") else git.get("diff_sha256"),
+        "recorded_commit": git.get("commit") if git.get("resolved_commit") else None,
         "configurations": f"{len(confs)} of {n_expected}",
         "stale": stale,  # files whose config_hash predates the current solvers
     }
@@ -358,6 +360,8 @@ def provenance_line(p: dict) -> str:
     tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
     if p.get("diff_sha256"):
         tree += f", diff sha256 {p['diff_sha256'][:12]}"
+    if p.get("recorded_commit"):
+        tree += f"; recorded as {str(p['recorded_commit'])[:10]} + that diff"
     parts = [
         f"{scale}, {p['n_runs']} runs × {p['n_episodes']:,} episodes, {p['dtype']}",
         ", ".join(p["devices"]),

@@ -114,6 +114,34 @@ def check_writable(out: Path) -> None:
         raise ValueError(f"results folder {out} is not writable: {err}") from None
 
 
+def resolve_commit(git: dict) -> str | None:
+    """The commit whose code a "dirty" sweep ran, where one is known here.
+
+    The device machines copy the working tree with a ``.git`` from the session's
+    start, so a sweep there records that older commit as dirty, with the SHA-256 of
+    ``git diff`` against it. A descendant X of the recorded commit whose ``git diff
+    C X`` (outside ``results/``) has that same hash is the code that ran, exactly
+    (and no untracked file was counted). Returns X, or None.
+    """
+    commit, sha = git.get("commit"), git.get("diff_sha256")
+    files = git.get("dirty_files") or []
+    if not (git.get("dirty") and commit and sha):
+        return None
+    try:
+        top = _git("rev-parse", "--show-toplevel").strip()
+        tracked = set(_git("-C", top, "diff", "--name-only", commit, "HEAD").split())
+        if not set(files) <= tracked:  # an untracked file or a change never committed
+            return None
+        candidates = _git("-C", top, "rev-list", "--ancestry-path", f"{commit}..HEAD").split()
+        for x in candidates:
+            diff = _git("-C", top, "diff", commit, x, "--", ".", ":(exclude)results")
+            if hashlib.sha256(diff.encode()).hexdigest() == sha:
+                return x
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return None
+
+
 def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
     """Check every configuration file of ``out`` against the current solvers: its stored
     config_hash equals the hash computed now (which carries ``runner.NUMERICS``) or it
@@ -141,6 +169,14 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
             entry["numerics"] = runner.numerics(exp.static(method, ue))
             entry["numerics_verified"] = "config_hash recomputed with the current solvers"
         found[name] = ok
+    git = manifest.get("git", {})
+    resolved = resolve_commit(git)
+    if resolved:
+        git["resolved_commit"] = resolved
+        git["resolved_how"] = (
+            f"diff_sha256 equals sha256(git diff {git['commit'][:10]} {resolved[:10]} -- . "
+            "':(exclude)results'): the code of the clean commit ran"
+        )
     results.save_json(out / "manifest.json", manifest)
     return found
 
@@ -522,6 +558,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.verify:
         for name, ok in verify_numerics(exp, out).items():
             print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
+        git = results.load_json(Path(out) / "manifest.json").get("git", {})
+        if git.get("resolved_commit"):
+            print(f"code: clean commit {git['resolved_commit'][:10]} ({git['resolved_how']})")
         return 0
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)

@@ -320,3 +320,37 @@ def test_two_distributed_processes_equal_one_process(tiny, tmp_path):
         a, b = results.load_npz(one / name), results.load_npz(out / name)
         for k in ("test_error", "W", "Sigma", "eta", "kl"):
             np.testing.assert_allclose(a[k], b[k], rtol=SHAPE_RTOL, atol=1e-12)
+
+
+def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monkeypatch):
+    """The device copies the tree with a .git from the session's start: the sweep
+    records that commit as dirty with the diff's hash. --verify finds the descendant
+    commit with exactly that diff; a different diff resolves to nothing."""
+    import hashlib
+    import subprocess
+
+    def git(*args):
+        return subprocess.run(
+            ["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True
+        ).stdout
+
+    git("init", "-q")
+    git("config", "user.email", "t@t")
+    git("config", "user.name", "t")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    git("add", "a.py")
+    git("commit", "-qm", "A")
+    a = git("rev-parse", "HEAD").strip()
+    (tmp_path / "a.py").write_text("x = 2\n")
+    git("commit", "-qam", "B")
+    b = git("rev-parse", "HEAD").strip()
+    (tmp_path / "a.py").write_text("x = 3\n")
+    git("commit", "-qam", "C")
+    monkeypatch.setattr(sweep, "_git", git)
+    diff = git("diff", a, b, "--", ".", ":(exclude)results")
+    recorded = {"commit": a, "dirty": True, "dirty_files": ["a.py"],
+                "diff_sha256": hashlib.sha256(diff.encode()).hexdigest()}  # fmt: skip
+    assert sweep.resolve_commit(recorded) == b
+    assert sweep.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
+    assert sweep.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
+    assert sweep.resolve_commit(recorded | {"dirty": False}) is None
