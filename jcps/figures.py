@@ -146,10 +146,10 @@ def learning_curves(
     if logy:
         ax.set_yscale("log")
     ax.set_xlabel("episodes")
-    note = f"  (floored at {floor:.1g}: rounding)" if logy else ""
-    ax.set_ylabel("test error  V(s) − r(π(s), s)" + note)
+    note = f"\n(floored at {floor:.1g}: rounding)" if logy else ""
+    ax.set_ylabel("test error  V(s) − r(π(s), s)" + note, fontsize=8)
     chosen = manifest["config"]["chosen_at"]
-    title += f": each method's pick at episode {chosen:,} (CI ties broken by log-area)"
+    title += f"\neach method's pick at episode {chosen:,} (CI ties broken by log-area)"
     ax.set_title(f"{title}\n{_scale_note(manifest)}", fontsize=7)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both", lw=0.4)
