@@ -80,8 +80,7 @@ def _provenance_note(manifest: dict) -> str:
     if p["simulator"]:
         parts.append(f"simulator {p['simulator']}")
     parts.append("solvers " + "; ".join(p["solvers"]))
-    tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
-    parts.append(f"commit {str(p['commit'])[:8]} ({tree})")
+    parts.append(results.commit_note(p, width=8))
     if p.get("stale"):
         parts.append(f"STALE: {len(p['stale'])} configurations predate the current solvers")
     return ", ".join(parts)

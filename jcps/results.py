@@ -345,23 +345,29 @@ def provenance(manifest: dict) -> dict:
         "simulator": simulator,
         "solvers": solvers or ["unrecorded"],
         "solvers_complete": bool(numerics) and all(numerics.values()),
-        # a device sweep's "dirty" tree that ``sweep --verify`` matched to a commit
-        "commit": git.get("resolved_commit") or git.get("commit"),
-        "dirty": False if git.get("resolved_commit") else git.get("dirty"),
-        "diff_sha256": None if git.get("resolved_commit") else git.get("diff_sha256"),
-        "recorded_commit": git.get("commit") if git.get("resolved_commit") else None,
+        "commit": git.get("commit"),
+        "dirty": git.get("dirty"),
+        "diff_sha256": git.get("diff_sha256"),
+        # a device sweep's older .git plus a diff, matched to ``commit`` by sweep --verify
+        "recorded_commit": git.get("recorded", {}).get("commit"),
         "configurations": f"{len(confs)} of {n_expected}",
         "stale": stale,  # files whose config_hash predates the current solvers
     }
 
 
-def provenance_line(p: dict) -> str:
-    scale = "paper scale" if p["paper_scale"] else f"reduced '{p['profile']}' profile"
+def commit_note(p: dict, width: int = 10) -> str:
+    """ "commit X (clean)", "(dirty tree, diff sha256 …)" or "(tree unknown)", from
+    ``provenance``."""
     tree = {True: "dirty tree", False: "clean", None: "tree unknown"}[p["dirty"]]
     if p.get("diff_sha256"):
         tree += f", diff sha256 {p['diff_sha256'][:12]}"
     if p.get("recorded_commit"):
-        tree += f"; recorded as {str(p['recorded_commit'])[:10]} + that diff"
+        tree += f"; recorded as {str(p['recorded_commit'])[:width]} + its diff"
+    return f"commit {str(p['commit'])[:width]} ({tree})"
+
+
+def provenance_line(p: dict) -> str:
+    scale = "paper scale" if p["paper_scale"] else f"reduced '{p['profile']}' profile"
     parts = [
         f"{scale}, {p['n_runs']} runs × {p['n_episodes']:,} episodes, {p['dtype']}",
         ", ".join(p["devices"]),
@@ -370,7 +376,7 @@ def provenance_line(p: dict) -> str:
     if p["simulator"]:
         parts.append(f"simulator {p['simulator']}")
     parts.append("solvers " + "; ".join(p["solvers"]))
-    parts.append(f"commit {str(p['commit'])[:10]} ({tree})")
+    parts.append(commit_note(p))
     parts.append(f"{p['configurations']} (method, update_every) configurations")
     if p.get("stale"):
         parts.append(f"STALE (older solvers): {', '.join(p['stale'])}")

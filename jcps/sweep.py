@@ -129,7 +129,7 @@ def resolve_commit(git: dict) -> str | None:
         return None
     try:
         top = _git("rev-parse", "--show-toplevel").strip()
-        tracked = set(_git("-C", top, "diff", "--name-only", commit, "HEAD").split())
+        tracked = set(_git("-C", top, "diff", "--name-only", "-z", commit, "HEAD").split("\0"))
         if not set(files) <= tracked:  # an untracked file or a change never committed
             return None
         candidates = _git("-C", top, "rev-list", "--ancestry-path", f"{commit}..HEAD").split()
@@ -142,11 +142,30 @@ def resolve_commit(git: dict) -> str | None:
     return None
 
 
+def resolved_git(git: dict) -> dict:
+    """``git`` (a manifest's record), or, where ``resolve_commit`` finds the commit
+    that ran, the record of that clean commit, with what the sweep saw kept under
+    ``recorded``."""
+    resolved = resolve_commit(git)
+    if not resolved:
+        return git
+    return {
+        "commit": resolved,
+        "dirty": False,
+        "diff_sha256": None,
+        "dirty_files": [],
+        "recorded": git,
+        "resolved_how": f"the recorded diff_sha256 is sha256(git diff {git['commit'][:10]} "
+        f"{resolved[:10]} -- . ':(exclude)results')",
+    }
+
+
 def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
     """Check every configuration file of ``out`` against the current solvers: its stored
     config_hash equals the hash computed now (which carries ``runner.NUMERICS``) or it
     does not. The manifest's entries get ``numerics`` (verified) or ``stale: true``, so
-    that the report can say which results predate a solver change.
+    that the report can say which results predate a solver change; a device sweep's
+    git record is resolved to the commit that ran (``resolved_git``).
 
     Returns:
         {file name: whether it matches the current solvers}.
@@ -169,14 +188,9 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
             entry["numerics"] = runner.numerics(exp.static(method, ue))
             entry["numerics_verified"] = "config_hash recomputed with the current solvers"
         found[name] = ok
-    git = manifest.get("git", {})
-    resolved = resolve_commit(git)
-    if resolved:
-        git["resolved_commit"] = resolved
-        git["resolved_how"] = (
-            f"diff_sha256 equals sha256(git diff {git['commit'][:10]} {resolved[:10]} -- . "
-            "':(exclude)results'): the code of the clean commit ran"
-        )
+    manifest["git"] = resolved_git(manifest.get("git", {}))
+    if "commit" in manifest["git"]:
+        manifest["git_commit"] = _git_commit(manifest["git"])
     results.save_json(out / "manifest.json", manifest)
     return found
 
@@ -559,8 +573,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, ok in verify_numerics(exp, out).items():
             print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
         git = results.load_json(Path(out) / "manifest.json").get("git", {})
-        if git.get("resolved_commit"):
-            print(f"code: clean commit {git['resolved_commit'][:10]} ({git['resolved_how']})")
+        if "recorded" in git:
+            print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
         return 0
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)

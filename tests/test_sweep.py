@@ -351,6 +351,12 @@ def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monk
     recorded = {"commit": a, "dirty": True, "dirty_files": ["a.py"],
                 "diff_sha256": hashlib.sha256(diff.encode()).hexdigest()}  # fmt: skip
     assert sweep.resolve_commit(recorded) == b
+    git_record = sweep.resolved_git(recorded)
+    assert git_record["commit"] == b and git_record["dirty"] is False
+    assert git_record["recorded"] == recorded
+    assert sweep.resolved_git(git_record) == git_record  # verifying again changes nothing
+    p = {"commit": b, "dirty": False, "diff_sha256": None, "recorded_commit": a}
+    assert results.commit_note(p).startswith(f"commit {b[:10]} (clean; recorded as {a[:10]}")
     assert sweep.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
     assert sweep.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
     assert sweep.resolve_commit(recorded | {"dirty": False}) is None
