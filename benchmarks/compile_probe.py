@@ -11,7 +11,7 @@ import time
 import jax
 import numpy as np
 
-from jcps import envs, runner
+from jcps import envs, runner, schema
 from jcps.features import FeatureSpec
 
 
@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--svr-max-samples", type=int, default=5000)
     args = parser.parse_args(argv)
     env = envs.make("rastrigin")
-    static = runner.Static(
+    static = schema.make_static(
         FeatureSpec("quadratic", 1),
         n_updates=runner.n_updates_for(args.episodes, args.update_every),
         update_every=args.update_every,
@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
     keys = jax.random.split(jax.random.key(0), args.runs)
-    hyper = runner.Hyper(epsilon=2.0, ridge=1e-10)
+    hyper = schema.make_hyper(epsilon=2.0, ridge=1e-10)
     t0 = time.perf_counter()
     compiled = run.lower(hyper, keys).compile()
     t1 = time.perf_counter()

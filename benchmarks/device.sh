@@ -4,7 +4,7 @@
 # An ITEM is an experiment name (experiments/NAME.toml, results in results/paper/NAME),
 # "bench" (python -m benchmarks.run -> results/bench/gpu.json), "scaling"
 # (python -m benchmarks.scaling -> results/bench/scaling_gpu.*), "probe" (does the
-# Pallas SOR kernel work on this GPU? if not, later items use JCPS_PUBSVE_IMPL=xla) or
+# Pallas SOR kernel work on this GPU? if not, later sweeps get --pubsve-impl xla) or
 # "reproduce" (python -m jcps.reproduce --profile paper, all experiments and figures,
 # into results/paper_gpu) or "study:NAME" (experiments/studies/NAME.toml, results in
 # results/paper/studies/NAME).
@@ -30,20 +30,21 @@ else
 fi
 nvidia-smi -L
 start=$(date +%s)
+impl=()  # PUBSVE's implementation: the sweeps' default unless the probe fails
 for item in "$@"; do
   left=$((budget - ($(date +%s) - start)))
   [ "$left" -lt 20 ] && break
   echo "== $item: $left s left"
   case "$item" in
-    probe) timeout "$left" python3 -m benchmarks.probe || export JCPS_PUBSVE_IMPL=xla ;;
-    reproduce) timeout "$left" python3 -m jcps.reproduce --profile paper \
+    probe) timeout "$left" python3 -m benchmarks.probe || impl=(--pubsve-impl xla) ;;
+    reproduce) timeout "$left" python3 -m jcps.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
       --results results/paper_gpu 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
     bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json 2>&1 | tail -40 ;;
     scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu 2>&1 | tail -20 ;;
     study:*) timeout "$left" python3 -m jcps.sweep "experiments/studies/${item#study:}.toml" \
-      --profile paper --out "results/paper/studies/${item#study:}" --resume 2>&1 \
+      --profile paper --out "results/paper/studies/${item#study:}" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
       | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
     *) timeout "$left" python3 -m jcps.sweep "experiments/$item.toml" --profile paper \
-      --out "results/paper/$item" --resume 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
+      --out "results/paper/$item" --resume ${impl[@]+"${impl[@]}"} 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
   esac
 done

@@ -1,4 +1,4 @@
-"""Independent NumPy/SciPy references: test oracles and the benchmark's baseline loop.
+"""The benchmark's baseline: C-REPS and aC-REPS loops in NumPy/SciPy, one run at a time.
 
 Written from the formulas (SPEC §1, §2), not from jcps's code: SciPy's L-BFGS-B
 on the C-REPS dual in the rewards' own units, NumPy least squares for the
@@ -11,51 +11,10 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from scipy.optimize import minimize
-from scipy.special import logsumexp
 
+from tests.oracles import rastrigin_reward, rbf, solve_creps_dual, sor_pubsve, weighted_fit
 
-def creps_dual(x, R, phi, epsilon):
-    """g(η, ν) and its gradient (SPEC §2)."""
-    eta, nu = x[0], x[1:]
-    n = len(R)
-    A = R - phi @ nu
-    lme = logsumexp(A / eta) - np.log(n)
-    d = np.exp(A / eta - logsumexp(A / eta))
-    g = eta * epsilon + nu @ phi.mean(0) + eta * lme
-    d_eta = epsilon + lme - d @ A / eta
-    d_nu = phi.mean(0) - d @ phi
-    return g, np.concatenate([[d_eta], d_nu])
-
-
-def solve_creps_dual(R, phi, epsilon, eta_min=1e-8):
-    """L-BFGS-B from η = 1, ν = 1 (the authors' start); returns (η, ν, d, g)."""
-    F = phi.shape[1]
-    res = minimize(
-        creps_dual,
-        np.concatenate([[1.0], np.ones(F)]),
-        args=(R, phi, epsilon),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(eta_min, None)] + [(None, None)] * F,
-        options=dict(maxiter=50000, maxfun=100000, ftol=1e-15, gtol=1e-12),
-    )
-    eta, nu = res.x[0], res.x[1:]
-    A = (R - phi @ nu) / eta
-    return eta, nu, np.exp(A - logsumexp(A)), res.fun
-
-
-def weighted_fit(phi, theta, d, ridge, mean_old):
-    """Ridge-weighted least squares via lstsq on the augmented system; Σ by the formula."""
-    F = phi.shape[1]
-    sq = np.sqrt(d)[:, None]
-    X = np.vstack([sq * phi, np.sqrt(ridge) * np.eye(F)])
-    Y = np.vstack([sq * theta, np.zeros((F, theta.shape[1]))])
-    Wt = np.linalg.lstsq(X, Y, rcond=None)[0]
-    mu = mean_old if mean_old is not None else phi @ Wt
-    diff = theta - mu
-    Sigma = (diff * d[:, None]).T @ diff / (1.0 - np.sum(d**2))
-    return Wt.T, Sigma
+__all__ = ["acreps_loop", "creps_loop", "quadratic_features", "rastrigin_reward"]
 
 
 def quadratic_features(s):
@@ -96,57 +55,6 @@ def creps_loop(
             W, Sigma = weighted_fit(P, T, d, ridge, P @ W.T)
             Sigma += 1e-12 * np.eye(1)
     return W, Sigma
-
-
-def rastrigin_reward(params, s, a):
-    """NumPy contextual Rastrigin r(a, s) for M = N = 1 (SPEC §7.1), via cma-free f3."""
-    W, V, b = (np.asarray(p, float) for p in params)
-    s = np.atleast_1d(s)
-    M = s.shape[0]
-    x_opt = np.einsum("m,nmk,k->n", s, W, s) / (100.0 * M) + b
-    x = np.atleast_1d(np.clip(a, -5, 5)) - x_opt
-    # T_osz
-    xh = np.where(x != 0, np.log(np.abs(np.where(x != 0, x, 1.0))), 0.0)
-    c1, c2 = np.where(x > 0, 10.0, 5.5), np.where(x > 0, 7.9, 3.1)
-    x = np.where(x != 0, np.sign(x) * np.exp(xh + 0.049 * (np.sin(c1 * xh) + np.sin(c2 * xh))), 0)
-    # T_asy^0.2 and Λ^10 (D = 1: exponent 1, scale 1)
-    D = x.shape[0]
-    frac = np.linspace(0, 1, D) if D > 1 else np.zeros(1)
-    x = np.where(x > 0, np.abs(x) ** (1 + 0.2 * frac * np.sqrt(np.abs(x))), x)
-    z = np.sqrt(10.0) ** frac * x
-    f = 10 * (D - np.sum(np.cos(2 * np.pi * z))) + np.sum(z**2)
-    return -f + s @ V @ s / (10.0 * M)
-
-
-def rbf(gamma, x, y):
-    """exp(−γ‖x − y‖²) for row-vector sets."""
-    return np.exp(-gamma * ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1))
-
-
-def sor_pubsve(s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None):
-    """Projected SOR on the PUBSVE dual, one coordinate at a time in Python (SPEC §3).
-
-    Returns (λ, shift, sweeps)."""
-    shift = r.min()
-    rs = r - shift
-    Q = rbf(gamma, s, s) + 1.0 / H
-    lam = np.zeros(len(r)) if lam0 is None else np.maximum(lam0, 0.0).copy()
-    Qlam = Q @ lam
-    scale = max(rs.max(), 1e-30)
-    sweeps = 0
-    while sweeps < max_sweeps:
-        sweeps += 1
-        change = 0.0
-        for i in range(len(r)):
-            new = max(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / Q[i, i])
-            delta = new - lam[i]
-            if delta != 0.0:
-                lam[i] = new
-                Qlam += delta * Q[:, i]
-                change = max(change, abs(delta))
-        if change <= tol * scale:
-            break
-    return lam, shift, sweeps
 
 
 def acreps_loop(
@@ -207,34 +115,3 @@ def acreps_loop(
         W, Sigma = weighted_fit(Pt, Tt, w, ridge, Pt @ W.T)
         Sigma += 1e-12 * np.eye(1)
     return W, Sigma
-
-
-CATAPULT_TERRAIN = np.array(
-    [[0, 0], [2, -0.5], [3, 0.5], [4, 0.25], [5, 2.5], [7, 0], [10, 0.5], [15, 0]], dtype=float
-)
-
-
-def catapult_hit(theta, v, dx=1e-3, g=9.8):
-    """Hit point by stepping along x in steps of ``dx`` and bisecting the first crossing
-    of the drag-free trajectory below the terrain (independent of the closed form)."""
-    theta = float(np.clip(theta, 0.0, np.pi / 2))
-    v = float(np.clip(v, 5.0, 10.0))
-    cos = max(np.cos(theta), 1e-12)
-
-    def gap(x):  # trajectory minus terrain
-        y = x * np.tan(theta) - g * x**2 / (2 * v**2 * cos**2)
-        return y - np.interp(x, CATAPULT_TERRAIN[:, 0], CATAPULT_TERRAIN[:, 1])
-
-    # Every shot lands before it falls to the terrain's lowest point (y = −0.5);
-    # steep shots land within a tiny distance, so the step scales with that bound.
-    tan, c = np.tan(theta), g / (2 * v**2 * cos**2)
-    x_max = (tan + np.sqrt(tan**2 + 2 * c)) / (2 * c)
-    step = min(dx, x_max / 1e4)
-    x = np.arange(1, int(1.01 * x_max / step) + 2) * step
-    below = np.nonzero(gap(x) < 0)[0]
-    i = below[0]
-    lo, hi = (x[i - 1] if i > 0 else 0.0), x[i]
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if gap(mid) >= 0 and mid > 0 else (lo, mid)
-    return 0.5 * (lo + hi)

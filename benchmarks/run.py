@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from benchmarks import reference
-from jcps import envs, runner
+from jcps import envs, kernels, runner, schema
 from jcps.features import FeatureSpec
 
 
@@ -53,7 +53,7 @@ def bench_jcps(
         if env_name == "rastrigin"
         else FeatureSpec("nystroem", 1, n_components=10, gamma=10.0)
     )
-    static = runner.Static(
+    static = schema.make_static(
         spec,
         n_updates=runner.n_updates_for(n_episodes, update_every),
         update_every=update_every,
@@ -62,7 +62,7 @@ def bench_jcps(
     )
     run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
     keys = jax.random.split(jax.random.key(0), n_runs)
-    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
+    hyper = schema.make_hyper(epsilon=1.0, ridge=1e-10)
     t0 = time.perf_counter()
     compiled = run.lower(hyper, keys).compile()
     t_compile = time.perf_counter() - t0
@@ -130,7 +130,7 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
     s = jax.random.uniform(key, (n_runs, n_svr, 1))
     y = jnp.sin(6 * s[..., 0]) - 0.3 * jax.random.exponential(key, (n_runs, n_svr))
     mask = jnp.ones((n_runs, n_svr), bool)
-    landmarks = svr.grid_landmarks(svr.default_landmarks(1), 1)
+    landmarks = kernels.box_grid(svr.default_landmarks(1), 1)
     m = landmarks.shape[0]
 
     def fit_svr(s, y, mask):

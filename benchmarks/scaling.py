@@ -7,8 +7,8 @@ float32), written as JSON and drawn as one figure:
   (one compilation per batch size; the median of three calls after a warm-up). Flat
   once the device is full.
 - **history**: the time of one update against the number of episodes in the history,
-  for a fixed batch of runs. The steps of the batched engine (``runner.make_core``)
-  are jitted once and called update by update from Python, so each update is timed
+  for a fixed batch of runs. The steps of the batched engine (``runner.sample_batch``,
+  ``runner.learn``) are jitted once and called update by update from Python, so each update is timed
   on its own; the history buffer has the run's full length from the start, and the
   SVR subsample (≤ 5000 rows) and the PUBSVE buffer (64 support vectors) cap what
   grows. Peak device memory is read after each update where the device reports it.
@@ -24,17 +24,18 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.run import bench_jcps
-from jcps import envs, runner
+from jcps import envs, episodes, runner, schema
 from jcps.features import FeatureSpec
 
 UPDATE_EVERY = 200
 
 
-def _static(n_episodes: int) -> runner.Static:
-    return runner.Static(
+def _static(n_episodes: int) -> schema.Static:
+    return schema.make_static(
         FeatureSpec("quadratic", 1),
         n_updates=runner.n_updates_for(n_episodes, UPDATE_EVERY),
         update_every=UPDATE_EVERY,
@@ -67,17 +68,16 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
     """Seconds of each update of ``n_runs`` vmapped runs as the history grows."""
     env = envs.make("rastrigin")
     static = _static(n_episodes)
-    core = runner.make_core(static, env)
-    hyper = runner.Hyper(epsilon=1.0, ridge=1e-10)
+    task = episodes.task_of(env, jnp.result_type(float))
+    hyper = schema.make_hyper(epsilon=1.0, ridge=1e-10)
 
     def one_update(state, key_update):
-        u, theta, key_select = core.sample_batch(hyper, state, key_update)
-        s = env.context_low + u * (env.context_high - env.context_low)
-        r = jax.vmap(env.reward_fn)(s, theta)
-        state, metrics = core.learn(hyper, state, u, theta, r, state.bandit, key_select)
-        return state, metrics["mean_reward"]
+        u, theta, key_select = runner.sample_batch(static, task, hyper, state, key_update)
+        r = jax.vmap(env.reward_fn)(episodes.raw(task, u), theta)
+        state, stats = runner.learn(static, hyper, state, u, theta, r, None, key_select)
+        return state, stats["mean_reward"]
 
-    init = jax.jit(jax.vmap(lambda k: core.init(hyper, k)))
+    init = jax.jit(jax.vmap(lambda k: runner.init(static, task, hyper, k)))
     state, update_keys = init(jax.random.split(jax.random.key(0), n_runs))
     step = jax.jit(jax.vmap(one_update), donate_argnums=0)
     t0 = time.perf_counter()

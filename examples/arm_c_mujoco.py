@@ -1,6 +1,6 @@
 """Ball throwing with the C MuJoCo simulator stepped from Python, learned by ask/tell.
 
-No JAX in the loop: each throw is ``mujoco.mj_step`` on the arm model of jcps
+No MJX in the loop: each throw is C MuJoCo (``mujoco.mj_step``) on the arm model of jcps
 (jcps/assets/arm6.xml), released at 140 ms, flown ballistically to the ground.
 The learner sees only (target, DMP weights) -> reward, as with a real arm.
 
@@ -9,39 +9,19 @@ The learner sees only (target, DMP weights) -> reward, as with a real arm.
 
 import argparse
 
-import jax
-import mujoco
 import numpy as np
 
-from jcps import Learner, dmp
+from jcps import Learner
 from jcps.envs import arm
 
 
-def throw(model, data, weights):
-    """One throw in C MuJoCo: the landing point (x, y) of the ball."""
-    w = weights.reshape(arm.DMP.n_joints, arm.DMP.n_basis)
-    targets = dmp_targets(w)
-    mujoco.mj_resetData(model, data)
-    data.qpos[:] = targets[0]
-    for k in range(1, arm.RELEASE_STEP + 1):
-        data.ctrl[:] = targets[k]
-        for _ in range(arm.SUBSTEPS):
-            mujoco.mj_step(model, data)
-    mujoco.mj_forward(model, data)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ball")
-    jacp = np.zeros((3, model.nv))
-    mujoco.mj_jacSite(model, data, jacp, None, site)
-    return arm.landing_point_np(data.site_xpos[site], jacp @ data.qvel)
+def throw(model, weights):
+    """One throw in C MuJoCo: the landing point (x, y) of the ball.
 
-
-@jax.jit
-def _trajectory(w):
-    return dmp.trajectory(arm.DMP, w, arm.START, arm.GOAL)[0]
-
-
-def dmp_targets(w):
-    """The DMP's joint targets at 250 Hz (jcps.dmp; any DMP code would do)."""
-    return np.asarray(_trajectory(w.astype(np.float32)), dtype=np.float64)
+    ``arm.release_state_c`` steps the C simulator (``mujoco.mj_step``) from Python
+    up to the release; a robot would run the throw here instead."""
+    pos, vel, _ = arm.release_state_c(model, weights)
+    return arm.landing_point_np(pos, vel)
 
 
 def main():
@@ -49,7 +29,6 @@ def main():
     parser.add_argument("--episodes", type=int, default=3000)
     args = parser.parse_args()
     model = arm.load_model()
-    data = mujoco.MjData(model)
     n = arm.DMP.n_weights
     learner = Learner(
         context_low=arm.CONTEXT_LOW,
@@ -67,12 +46,12 @@ def main():
     tests = arm.test_contexts(5)
 
     def test_error():
-        return np.mean([np.linalg.norm(throw(model, data, learner.mean(s)) - s) for s in tests])
+        return np.mean([np.linalg.norm(throw(model, learner.mean(s)) - s) for s in tests])
 
     print(f"episode     0: mean landing distance {test_error():.3f} m")
     for _ in range(args.episodes):
         target, weights = learner.ask()
-        reward = -np.linalg.norm(throw(model, data, weights) - target)
+        reward = -np.linalg.norm(throw(model, weights) - target)
         if learner.tell(reward) is not None:
             print(f"episode {learner.episodes_done:5d}: mean landing distance {test_error():.3f} m")
 

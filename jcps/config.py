@@ -8,7 +8,7 @@ Sections:
     [env]         keyword arguments of the benchmark (``jcps.envs.make``)
     [features]    name, n_components, gamma
     [algorithm]   n_samples_per_update, covariance_mean, dual_iters
-    [hyper]       defaults of the traced hyperparameters (``runner.Hyper``)
+    [hyper]       defaults of the traced hyperparameters (``jcps.schema``)
     [grid]        update_every = [...] (static: one compilation each) and lists of
                   traced hyperparameters (vmapped; their Cartesian product)
     [profile.X]   overrides of [experiment] keys for ``--profile X``, with optional
@@ -17,14 +17,14 @@ Sections:
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jcps import runner
-from jcps.envs import ENV_NAMES
+from jcps import envs, methods, runner, schema, selection
 from jcps.features import FEATURE_NAMES, FeatureSpec
 
 
@@ -45,20 +45,9 @@ _EXPERIMENT_KEYS = {
     "max_batch": int,
 }
 _FEATURE_KEYS = {"name": str, "n_components": int, "gamma": float}
-_ALGORITHM_KEYS = {
-    "n_samples_per_update": int,
-    "covariance_mean": str,
-    "dual_iters": int,
-    "pubsve_capacity": int,
-    "pubsve_max_sweeps": int,
-    "pubsve_tol": float,
-    "svr_max_samples": int,
-    "svr_iters": int,
-    "svr_landmarks": int,
-    "n_training_contexts": int,
-    "intrinsic_reward": str,
-}
-_HYPER_KEYS = {name: float for name in runner.Hyper._fields}
+# The [algorithm] and [hyper] schemas come from the grouped types (``jcps.schema``).
+_ALGORITHM_KEYS = schema.settings_types()
+_HYPER_KEYS = {name: float for name in schema.FLAT_HYPER}
 _SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid", "profile")
 
 
@@ -92,18 +81,34 @@ class Experiment:
             dict(zip(keys, vals, strict=True)) for vals in itertools.product(*self.grid.values())
         ]
 
-    def static(self, method: str, update_every: int) -> runner.Static:
+    def static(self, method: str, update_every: int, switches: dict | None = None) -> schema.Static:
         """The runner's static configuration; ``method`` may be ``<method>+<selection>``
-        (e.g. ``creps+active``) to choose the training contexts with a bandit."""
-        name, _, selection = method.partition("+")
-        return runner.Static(
-            features=self.features,
+        (e.g. ``creps+active``) to choose the training contexts with a bandit.
+        ``switches`` are the numerical switches resolved for a backend
+        (``sweep.switches``: ``pubsve_impl``; the environment's own go to ``make``)."""
+        name, _, chosen = method.partition("+")
+        algorithm = dict(self.algorithm)
+        if switches and "pubsve_impl" in switches:
+            algorithm["pubsve_impl"] = switches["pubsve_impl"]
+        return schema.make_static(
+            self.features,
             n_updates=runner.n_updates_for(self.n_episodes, update_every),
             update_every=update_every,
             method=name,
-            context_selection=selection or "uniform",
-            **self.algorithm,
+            context_selection=chosen or "uniform",
+            dtype=self.dtype,
+            **algorithm,
         )
+
+    def with_algorithm(self, **settings) -> Experiment:
+        """The experiment with some [algorithm] settings replaced (checked)."""
+        out = dataclasses.replace(self, algorithm=self.algorithm | settings)
+        for name in out.methods:
+            try:
+                out.static(name, out.update_every[0])
+            except ValueError as err:
+                raise ConfigError(f"[algorithm] {err}") from None
+        return out
 
     def resolved(self) -> dict[str, Any]:
         """The resolved configuration as plain data (for the manifest)."""
@@ -168,19 +173,8 @@ def _env_parameters(name: str) -> dict[str, Any]:
     import importlib
     import inspect
 
-    module = importlib.import_module(f"jcps.envs.{name}")
+    module = importlib.import_module(envs.ENVS[name])
     return {k: p.default for k, p in inspect.signature(module.make).parameters.items()}
-
-
-def context_dims(name: str, env_kwargs: dict) -> int:
-    """The benchmark's context dimension, without building it (no simulator loads)."""
-    import importlib
-
-    module = importlib.import_module(f"jcps.envs.{name}")
-    fixed = getattr(module, "CONTEXT_LOW", None)
-    if fixed is not None:
-        return len(fixed)
-    return int(env_kwargs.get("n_context_dims", 1))
 
 
 def load(path: str | Path, profile: str | None = None, **overrides) -> Experiment:
@@ -219,8 +213,49 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
     for key in data:
         if key not in _SECTIONS:
             raise ConfigError(f"{source}: unknown section [{key}]; known: {list(_SECTIONS)}")
+    exp, profile_algorithm, profile_grid = _experiment_table(data, profile, source, overrides)
+    names = _method_names(exp.get("methods", ["creps"]))
+    env_kwargs, spec = _env_and_features(data, exp["env"], source)
+    algorithm = _section(data, "algorithm", _ALGORITHM_KEYS)
+    algorithm |= _section({"algorithm": profile_algorithm}, "algorithm", _ALGORITHM_KEYS)
+    hyper = _section(data, "hyper", _HYPER_KEYS)
+    grid_raw = _section(data, "grid", None)
+    grid_raw |= _section({"grid": profile_grid}, "grid", None)
+    update_every, grid = _grid(grid_raw, exp["n_episodes"], hyper)
+    experiment = Experiment(
+        name=exp["name"],
+        env=exp["env"],
+        env_kwargs=env_kwargs,
+        methods=names,
+        n_runs=exp["n_runs"],
+        n_episodes=exp["n_episodes"],
+        chosen_at=exp.get("chosen_at", exp["n_episodes"]),
+        seed=exp.get("seed", 0),
+        dtype=exp.get("dtype", "float32"),
+        features=spec,
+        algorithm=algorithm,
+        hyper=hyper,
+        update_every=update_every,
+        grid=grid,
+        profile=profile or "default",
+        max_batch=exp.get("max_batch", 0),
+        raw=data,
+    )
+    for name in names:  # Static's own checks (counts, names)
+        for ue in update_every:
+            try:
+                experiment.static(name, ue)
+            except ValueError as err:
+                raise ConfigError(f"[algorithm] {err}") from None
+    return experiment
+
+
+def _experiment_table(data: dict, profile: str | None, source: str, overrides: dict):
+    """[experiment] with the profile's and the command line's overrides, checked;
+    and the profile's own [algorithm] and [grid] tables."""
     exp = _section(data, "experiment", _EXPERIMENT_KEYS)
     profiles = _section(data, "profile", None)
+    profile_algorithm, profile_grid = {}, {}
     if profile is not None:
         if profile not in profiles:
             raise ConfigError(
@@ -233,33 +268,13 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
     for key, value in overrides.items():
         if value is not None:
             exp[key] = _check_type("command line", key, value, _EXPERIMENT_KEYS[key])
-
     for key in ("name", "env", "n_runs", "n_episodes"):
         if key not in exp:
             raise ConfigError(f"{source}: [experiment] {key} is required")
-    if exp["env"] not in ENV_NAMES:
-        raise ConfigError(f"[experiment] env: unknown environment {exp['env']!r}; {ENV_NAMES}")
-    methods = tuple(exp.get("methods", ["creps"]))
-    for m in methods:
-        if not isinstance(m, str):
-            raise ConfigError(f"[experiment] methods: {m!r} is not a method name (a string)")
-        if len(set(methods)) != len(methods):
-            raise ConfigError(f"[experiment] methods: {m!r} is listed twice in {list(methods)}")
-        method, plus, selection = m.partition("+")
-        if plus and not selection:
-            raise ConfigError(
-                f"[experiment] methods: {m!r} names no context selection after '+'; "
-                f"one of {runner.CONTEXT_SELECTIONS}"
-            )
-        if method not in runner.METHODS:
-            raise ConfigError(f"[experiment] methods: unknown method {m!r}; {runner.METHODS}")
-        if selection and selection not in runner.CONTEXT_SELECTIONS:
-            raise ConfigError(
-                f"[experiment] methods: unknown context selection in {m!r}; "
-                f"write <method>+<selection> with a selection of {runner.CONTEXT_SELECTIONS}"
-            )
-    if not methods:
-        raise ConfigError("[experiment] methods is empty")
+    if exp["env"] not in envs.ENVS:
+        raise ConfigError(
+            f"[experiment] env: unknown environment {exp['env']!r}; {list(envs.ENVS)}"
+        )
     for key in ("n_runs", "n_episodes"):
         if exp[key] < 1:
             raise ConfigError(f"[experiment] {key} must be >= 1, got {exp[key]}")
@@ -276,34 +291,58 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
     dtype = exp.get("dtype", "float32")
     if dtype not in ("float32", "float64"):
         raise ConfigError(f"[experiment] dtype must be 'float32' or 'float64', got {dtype!r}")
+    return exp, profile_algorithm, profile_grid
 
+
+def _method_names(listed: list) -> tuple[str, ...]:
+    """[experiment] methods: registered ``<method>`` or ``<method>+<selection>`` names."""
+    names = tuple(listed)
+    for m in names:
+        if not isinstance(m, str):
+            raise ConfigError(f"[experiment] methods: {m!r} is not a method name (a string)")
+        if len(set(names)) != len(names):
+            raise ConfigError(f"[experiment] methods: {m!r} is listed twice in {list(names)}")
+        method, plus, chosen = m.partition("+")
+        if plus and not chosen:
+            raise ConfigError(
+                f"[experiment] methods: {m!r} names no context selection after '+'; "
+                f"one of {selection.NAMES}"
+            )
+        if method not in methods.REGISTRY:
+            raise ConfigError(f"[experiment] methods: unknown method {m!r}; {methods.NAMES}")
+        if chosen and chosen not in selection.REGISTRY:
+            raise ConfigError(
+                f"[experiment] methods: unknown context selection in {m!r}; "
+                f"write <method>+<selection> with a selection of {selection.NAMES}"
+            )
+    if not names:
+        raise ConfigError("[experiment] methods is empty")
+    return names
+
+
+def _env_and_features(data: dict, env: str, source: str) -> tuple[dict, FeatureSpec]:
+    """[env] checked against the benchmark's ``make`` and [features] for its contexts."""
     feats = _section(data, "features", _FEATURE_KEYS)
     if "name" not in feats:
         raise ConfigError(f"{source}: [features] name is required; one of {FEATURE_NAMES}")
     env_kwargs = _section(data, "env", None)
-    known_env = _env_parameters(exp["env"])
+    known_env = _env_parameters(env)
     for key, value in env_kwargs.items():
         if key not in known_env:
-            raise ConfigError(
-                f"unknown key [env] {key} for {exp['env']}; known keys: {sorted(known_env)}"
-            )
+            raise ConfigError(f"unknown key [env] {key} for {env}; known keys: {sorted(known_env)}")
         default = known_env[key]
         if isinstance(default, int | float | str) and not isinstance(default, bool):
             kind = float if isinstance(default, float) else type(default)
             env_kwargs[key] = _check_type("env", key, value, kind)
-    n_context_dims = context_dims(exp["env"], env_kwargs)
     try:
-        spec = FeatureSpec(n_context_dims=n_context_dims, **feats)
+        spec = FeatureSpec(n_context_dims=envs.context_dims(env, **env_kwargs), **feats)
     except ValueError as err:
         raise ConfigError(f"[features] {err}") from None
+    return env_kwargs, spec
 
-    algorithm = _section(data, "algorithm", _ALGORITHM_KEYS)
-    if profile is not None:
-        algorithm |= _section({"algorithm": profile_algorithm}, "algorithm", _ALGORITHM_KEYS)
-    hyper = _section(data, "hyper", _HYPER_KEYS)
-    grid_raw = _section(data, "grid", None)
-    if profile is not None:
-        grid_raw |= _section({"grid": profile_grid}, "grid", None)
+
+def _grid(grid_raw: dict, n_episodes: int, hyper: dict):
+    """[grid]: update_every (static) and traced lists, every grid point validated."""
     update_every = grid_raw.pop("update_every", [200])
     if not isinstance(update_every, list):
         update_every = [update_every]
@@ -323,42 +362,17 @@ def parse(data: dict, profile: str | None = None, source: str = "<toml>", **over
         _check_type("grid", "update_every", ue, int)
         if ue < 1:
             raise ConfigError(f"[grid] update_every must be >= 1, got {ue}")
-        if exp["n_episodes"] % ue:
+        if n_episodes % ue:
             raise ConfigError(
-                f"[experiment] n_episodes = {exp['n_episodes']} is not a multiple of "
+                f"[experiment] n_episodes = {n_episodes} is not a multiple of "
                 f"[grid] update_every = {ue}: a run updates after every {ue} episodes"
             )
-    # Traced values: validate every grid point now (runner.check_hyper names the key).
+    # Traced values: validate every grid point now (the error names the key).
     for point in [{}] + [
         dict(zip(grid, v, strict=True)) for v in itertools.product(*grid.values())
     ]:
         try:
-            runner.check_hyper(runner.Hyper(**(hyper | point)))
+            schema.check_hyper(schema.make_hyper(**(hyper | point)))
         except ValueError as err:
             raise ConfigError(f"[hyper]/[grid] {err}") from None
-    experiment = Experiment(
-        name=exp["name"],
-        env=exp["env"],
-        env_kwargs=env_kwargs,
-        methods=methods,
-        n_runs=exp["n_runs"],
-        n_episodes=exp["n_episodes"],
-        chosen_at=chosen_at,
-        seed=exp.get("seed", 0),
-        dtype=dtype,
-        features=spec,
-        algorithm=algorithm,
-        hyper=hyper,
-        update_every=tuple(update_every),
-        grid=grid,
-        profile=profile or "default",
-        max_batch=exp.get("max_batch", 0),
-        raw=data,
-    )
-    for method in methods:  # Static's own checks (counts, names)
-        for ue in update_every:
-            try:
-                experiment.static(method, ue)
-            except ValueError as err:
-                raise ConfigError(f"[algorithm] {err}") from None
-    return experiment
+    return tuple(update_every), grid

@@ -37,6 +37,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from jcps.kernels import full_precision
+
+# Bumped when a change of code alters the solver's results; part of every sweep
+# configuration's hash, so that ``--resume`` reruns it instead of mixing.
+# 2: damped Newton (version 1 stalled where the weights collapse); 3: centred features.
+VERSION = 3
 ETA_START = 1.0  # in standardised reward units
 N_LINESEARCH = 12  # step sizes 1, 1/2, ..., 2^-11
 # Damping of the Newton system, relative to the largest curvature: every iteration
@@ -77,6 +83,7 @@ def weights(eta, nu, R, phi, mask):
 # Jitted with its static budget: eager calls (as in the example above) compile once per
 # shape instead of once per call (issue 21: ~400 eager calls exhausted the memory maps).
 @partial(jax.jit, static_argnames=("n_iter",))
+@full_precision  # TF32 breaks the whitening (an H200: KL off ε by 1.5)
 def solve_dual(
     R: Float[Array, " n"],
     phi: Float[Array, "n F"],
@@ -98,6 +105,27 @@ def solve_dual(
     Returns:
         ``(DualSolution, DualInfo)``; never raises inside jit.
     """
+    z = _standardise(R, phi, mask, eta_min)
+    x, moved = _newton(z, mask, epsilon, n_iter)
+    return _solution(z, x, moved, R, phi, mask, epsilon)
+
+
+class _Standardised(NamedTuple):
+    """The equivalent, well-conditioned problem (module docstring) and its way back."""
+
+    n: Float[Array, ""]  # unmasked samples
+    psi: Float[Array, "n F"]  # orthonormal basis of the centred features, ψᵀψ = n I
+    keep: Bool[Array, " F"]  # its directions above the rank cut-off
+    S: Float[Array, " F"]  # singular values of the centred Φ
+    Vt: Float[Array, "F F"]
+    Rz: Float[Array, " n"]  # standardised residual rewards
+    c: Float[Array, " F"]  # the least-squares baseline's coefficients on ψ
+    scale: Float[Array, ""]  # the residual's standard deviation
+    pow2: Float[Array, ""]  # the power of two that divided R
+    eta_lo: Float[Array, ""]  # η's floor in standardised units
+
+
+def _standardise(R, phi, mask, eta_min) -> _Standardised:
     dtype = R.dtype
     n = jnp.sum(mask).astype(dtype)
     # g depends on ν only through Φν, so any basis of span(Φ) gives the same weights:
@@ -139,41 +167,49 @@ def solve_dual(
     # η's floor in standardised units; 1e-30 where η_min / scale underflows (reward
     # spreads above ~1e22), so that A/η stays finite (results below that are unchanged)
     eta_lo = jnp.maximum(eta_min / pow2 / scale, 1e-30)
+    return _Standardised(n, psi, keep, S, Vt, Rz, c, scale, pow2, eta_lo)
+
+
+def _derivatives(x, z: _Standardised, mask, epsilon):
+    """Value, gradient and Hessian in (t, ν') from one pass (SPEC §2's gradient).
+
+    With u_i = (A_i/η, ψ_i) and d the weights, ∇²_(η,ν) g = Cov_d(u) / η; the
+    chain rule through η = η_lo + eᵗ adds g_η eᵗ to the (t, t) entry.
+    """
+    n, psi = z.n, z.psi
+    et = jnp.exp(x[0])
+    eta, nu = z.eta_lo + et, x[1:]
+    A = jnp.where(mask, z.Rz - psi @ nu, 0.0)
+    logits = jnp.where(mask, A / eta, -jnp.inf)
+    lse = jax.nn.logsumexp(logits)
+    d = jnp.exp(logits - lse)
+    psi_bar = jnp.sum(jnp.where(mask[:, None], psi, 0.0), axis=0) / n
+    lme = lse - jnp.log(n)
+    value = eta * epsilon + nu @ psi_bar + eta * lme
+    u = jnp.concatenate([(A / eta)[:, None], psi], axis=1)
+    u_mean = d @ u
+    g_eta = epsilon + lme - u_mean[0]
+    grad = jnp.concatenate([(g_eta * et)[None], psi_bar - u_mean[1:]])
+    centred = u - u_mean
+    H = (centred * d[:, None]).T @ centred / eta
+    J = jnp.concatenate([et[None], jnp.ones_like(nu)])
+    H = H * J[:, None] * J[None, :]
+    H = H.at[0, 0].add(g_eta * et)
+    return value, grad, H
+
+
+def _newton(z: _Standardised, mask, epsilon, n_iter: int):
+    """``n_iter`` damped Newton steps in x = (t, ν'); returns x and which steps moved."""
+    dtype = z.Rz.dtype
 
     def objective(x):
-        return dual(eta_lo + jnp.exp(x[0]), x[1:], Rz, psi, mask, epsilon)
-
-    def derivatives(x):
-        """Value, gradient and Hessian in (t, ν') from one pass (SPEC §2's gradient).
-
-        With u_i = (A_i/η, ψ_i) and d the weights, ∇²_(η,ν) g = Cov_d(u) / η; the
-        chain rule through η = η_lo + eᵗ adds g_η eᵗ to the (t, t) entry.
-        """
-        et = jnp.exp(x[0])
-        eta, nu = eta_lo + et, x[1:]
-        A = jnp.where(mask, Rz - psi @ nu, 0.0)
-        logits = jnp.where(mask, A / eta, -jnp.inf)
-        lse = jax.nn.logsumexp(logits)
-        d = jnp.exp(logits - lse)
-        psi_bar = jnp.sum(jnp.where(mask[:, None], psi, 0.0), axis=0) / n
-        lme = lse - jnp.log(n)
-        value = eta * epsilon + nu @ psi_bar + eta * lme
-        u = jnp.concatenate([(A / eta)[:, None], psi], axis=1)
-        u_mean = d @ u
-        g_eta = epsilon + lme - u_mean[0]
-        grad = jnp.concatenate([(g_eta * et)[None], psi_bar - u_mean[1:]])
-        centred = u - u_mean
-        H = (centred * d[:, None]).T @ centred / eta
-        J = jnp.concatenate([et[None], jnp.ones_like(nu)])
-        H = H * J[:, None] * J[None, :]
-        H = H.at[0, 0].add(g_eta * et)
-        return value, grad, H
+        return dual(z.eta_lo + jnp.exp(x[0]), x[1:], z.Rz, z.psi, mask, epsilon)
 
     steps = 0.5 ** jnp.arange(N_LINESEARCH, dtype=dtype)
     damping = jnp.asarray(DAMPING, dtype)
 
     def newton(x, _):
-        f0, g, H = derivatives(x)
+        f0, g, H = _derivatives(x, z, mask, epsilon)
         evals, evecs = jnp.linalg.eigh(H)
         scale_h = 1.0 + jnp.max(jnp.abs(evals))
         # Directions for |Λ| + μ, μ from pure Newton to nearly a gradient step: where
@@ -194,27 +230,32 @@ def solve_dual(
 
     # η = η_lo + eᵗ starts at ETA_START, or at 2 η_lo where the bound lies above it
     # (rewards whose spread is below η_min: the start was log of a negative number).
-    t0 = jnp.log(jnp.maximum(ETA_START - eta_lo, eta_lo))
-    x0 = jnp.concatenate([t0[None], jnp.zeros(psi.shape[1], dtype)])
-    x, moved = jax.lax.scan(newton, x0, None, length=n_iter)
+    t0 = jnp.log(jnp.maximum(ETA_START - z.eta_lo, z.eta_lo))
+    x0 = jnp.concatenate([t0[None], jnp.zeros(z.psi.shape[1], dtype)])
+    return jax.lax.scan(newton, x0, None, length=n_iter)
 
-    eta_z = eta_lo + jnp.exp(x[0])
+
+def _solution(z: _Standardised, x, moved, R, phi, mask, epsilon):
+    """The weights, the KKT residual and the solution in the rewards' units."""
+    eta_z = z.eta_lo + jnp.exp(x[0])
     nu_z = x[1:]
     # KKT residual in (η, ν): the η-part only counts a push away from the bound.
-    g_eta, g_nu = jax.grad(dual, argnums=(0, 1))(eta_z, nu_z, Rz, psi, mask, epsilon)
-    at_bound = eta_z <= 2.0 * eta_lo + 1e-12
+    g_eta, g_nu = jax.grad(dual, argnums=(0, 1))(eta_z, nu_z, z.Rz, z.psi, mask, epsilon)
+    at_bound = eta_z <= 2.0 * z.eta_lo + 1e-12
     g_eta = jnp.where(at_bound, jnp.minimum(g_eta, 0.0), g_eta)
     residual = jnp.maximum(jnp.abs(g_eta), jnp.max(jnp.abs(g_nu)))
 
-    d = weights(eta_z, nu_z, Rz, psi, mask)
+    d = weights(eta_z, nu_z, z.Rz, z.psi, mask)
+    n = z.n
     kl = jnp.sum(jnp.where(d > 0, d * jnp.log(jnp.where(d > 0, n * d, 1.0)), 0.0))
     # Back to the rewards' units: Φν = ψ(c + scale ν'), with Φ = U S Vᵀ and ψ = U √n.
-    eta = eta_z * scale * pow2
-    coef = jnp.where(keep, (c + scale * nu_z) * jnp.sqrt(n) / jnp.where(keep, S, 1.0), 0.0)
-    nu = (Vt.T @ coef) * pow2
+    eta = eta_z * z.scale * z.pow2
+    S, keep = z.S, z.keep
+    coef = jnp.where(keep, (z.c + z.scale * nu_z) * jnp.sqrt(n) / jnp.where(keep, S, 1.0), 0.0)
+    nu = (z.Vt.T @ coef) * z.pow2
     info = DualInfo(
         residual=residual,
-        n_iter=jnp.sum(moved).astype(dtype),
+        n_iter=jnp.sum(moved).astype(R.dtype),
         kl=kl,
         dual_value=dual(eta, nu, R, phi, mask, epsilon),
         eta_at_bound=at_bound,

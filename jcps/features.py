@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jcps.kernels import rbf
+from jcps.kernels import full_precision, nystroem_normaliser, rbf
 
 FEATURE_NAMES = ("constant", "linear", "affine", "quadratic", "cubic", "nystroem")
 _DEGREE = {"constant": 0, "linear": 1, "affine": 1, "quadratic": 2, "cubic": 3}
@@ -102,14 +102,12 @@ def init(spec: FeatureSpec, key: jax.Array | None, dtype=None) -> NystroemParams
         if key is None:
             raise ValueError("nystroem features with M > 1 need a key for the landmarks")
         landmarks = jax.random.uniform(key, (spec.n_components, spec.n_context_dims), dtype)
+    # sklearn's Nystroem drops eigenvalues below 1e-12 · the largest.
     K = rbf(spec.gamma, landmarks, landmarks)
-    evals, evecs = jnp.linalg.eigh(K)
-    # Pseudo-inverse square root: tiny eigenvalues are dropped as in sklearn's Nystroem.
-    keep = evals > 1e-12 * jnp.max(evals)
-    inv_sqrt = jnp.where(keep, 1.0 / jnp.sqrt(jnp.where(keep, evals, 1.0)), 0.0)
-    return NystroemParams(landmarks, (evecs * inv_sqrt) @ evecs.T)
+    return NystroemParams(landmarks, nystroem_normaliser(K, 1e-12))
 
 
+@full_precision
 def apply(spec: FeatureSpec, params, s: Float[Array, " M"]) -> Float[Array, " F"]:
     """φ(s) for one normalised context."""
     if spec.name == "nystroem":

@@ -10,6 +10,7 @@ in their title.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import warnings
@@ -22,14 +23,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from jcps import render, results  # render first: it picks MUJOCO_GL before mujoco loads
+from jcps import methods, render, results  # render first: it picks MUJOCO_GL before mujoco loads
 
-LABELS = {
-    "creps": "C-REPS",
-    "acreps": "aC-REPS",
-    "creps+active": "active context selection",
-    "creps+round_robin": "round robin",
-}
 COLORS = {
     "creps": "tab:blue",
     "acreps": "tab:orange",
@@ -129,7 +124,7 @@ def learning_curves(
             + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
         )
         c = COLORS.get(method)
-        ax.plot(ep, q50, color=c, lw=1.6, label=f"{LABELS.get(method, method)} ({conf})")
+        ax.plot(ep, q50, color=c, lw=1.6, label=f"{methods.label(method)} ({conf})")
         ax.plot(ep, q25, color=c, lw=0.8)
         ax.plot(ep, q75, color=c, lw=0.8)
         ax.fill_between(ep, q25, q75, color=c, alpha=0.15, lw=0)
@@ -267,7 +262,7 @@ def active_selection(folder: Path, out: Path, stem: str) -> list[Path]:
         err, ep = arr["test_error"][0], arr["episodes"]
         n = err.shape[0]
         m, se = err.mean(0), err.std(0, ddof=1) / np.sqrt(n)
-        c, label = COLORS.get(method), LABELS.get(method, method)
+        c, label = COLORS.get(method), methods.label(method)
         ax_a.plot(ep, m, color=c, label=label)
         ax_a.fill_between(ep, m - se, m + se, color=c, alpha=0.25, lw=0)
         fe = arr["final_context_errors"][0]
@@ -309,7 +304,7 @@ def _throw_rows(folder: Path, d: dict) -> tuple[list | None, str]:
         stored = results.load_npz(path)
         learned = render.throws_from_arrays(stored)
         best = json.loads(str(stored["run"]))
-        label = LABELS.get(best["method"], best["method"])
+        label = methods.label(best["method"])
         grid = ", ".join(
             f"{'ε' if k == 'epsilon' else k} = {v:g}"
             for k, v in best.items()
@@ -394,39 +389,43 @@ def arm_sticks(d: dict, out: Path, stem: str) -> list[Path]:
     return _save(fig, out, stem)
 
 
+# The paper's figures: (results folder, the file it needs, drawer, file stem). Each
+# drawer is draw(folder, out, stem) -> [paths]; a figure whose file is missing is skipped.
+FIGURES = (
+    ("pubsve_toy", "iterations.npz", pubsve_toy, "fig1_pubsve_incremental"),
+    ("rastrigin", "landscape.npz", landscape, "fig2a_rastrigin_landscape"),
+    (
+        "rastrigin",
+        "manifest.json",
+        functools.partial(learning_curves, title="Contextual Rastrigin"),
+        "fig2b_rastrigin_learning_curves",
+    ),
+    ("catapult", "terrain.npz", terrain, "fig3a_catapult_terrain"),
+    ("catapult", "manifest.json", wilcoxon_table, "fig3b_catapult_wilcoxon"),
+    (
+        "catapult",
+        "manifest.json",
+        functools.partial(learning_curves, title="Catapult"),
+        "fig3c_catapult_learning_curves",
+    ),
+    ("arm", "arm_throw.npz", arm_throw, "fig4a_arm_throw"),
+    (
+        "arm",
+        "manifest.json",
+        functools.partial(learning_curves, title="Ball throwing (6-DOF arm)", best_run=True),
+        "fig4b_arm_learning_curves",
+    ),
+    ("catapult_active", "manifest.json", active_selection, "fig5_catapult_active_selection"),
+)
+
+
 def draw_all(results_root: Path, out: Path) -> list[Path]:
-    """Every figure whose results exist under ``results_root``."""
-    results_root = Path(results_root)
+    """Every figure of ``FIGURES`` whose results exist under ``results_root``."""
     made: list[Path] = []
-    if (results_root / "pubsve_toy" / "iterations.npz").exists():
-        made += pubsve_toy(results_root / "pubsve_toy", out, "fig1_pubsve_incremental")
-    rastrigin = results_root / "rastrigin"
-    if (rastrigin / "landscape.npz").exists():
-        made += landscape(rastrigin, out, "fig2a_rastrigin_landscape")
-    if (rastrigin / "manifest.json").exists():
-        made += learning_curves(
-            rastrigin, out, "fig2b_rastrigin_learning_curves", "Contextual Rastrigin"
-        )
-    catapult = results_root / "catapult"
-    if (catapult / "terrain.npz").exists():
-        made += terrain(catapult, out, "fig3a_catapult_terrain")
-    if (catapult / "manifest.json").exists():
-        made += wilcoxon_table(catapult, out, "fig3b_catapult_wilcoxon")
-        made += learning_curves(catapult, out, "fig3c_catapult_learning_curves", "Catapult")
-    throw = results_root / "arm"
-    if (throw / "arm_throw.npz").exists():
-        made += arm_throw(throw, out, "fig4a_arm_throw")
-    if (throw / "manifest.json").exists():
-        made += learning_curves(
-            throw,
-            out,
-            "fig4b_arm_learning_curves",
-            "Ball throwing (6-DOF arm)",
-            best_run=True,
-        )
-    active = results_root / "catapult_active"
-    if (active / "manifest.json").exists():
-        made += active_selection(active, out, "fig5_catapult_active_selection")
+    for folder, needed, draw, stem in FIGURES:
+        path = Path(results_root) / folder
+        if (path / needed).exists():
+            made += draw(path, out, stem)
     return made
 
 

@@ -1,6 +1,7 @@
 """aC-REPS, C-REPS and active context selection for tasks outside JAX: ask / tell.
 
-The learner runs the batched engine's own steps (``runner.make_core``): the same
+The learner runs the batched engine's own steps (``runner.init``, ``sample_batch``,
+``choose``, ``observe``, ``learn``): the same
 sampling, training-set choice, PUBSVE, SVR, dual and fit, jitted, one episode at
 a time. NumPy in, NumPy out; the policy update runs inside the ``tell`` that
 completes an update's batch of ``update_every`` episodes.
@@ -31,17 +32,18 @@ import io
 import json
 import math
 import numbers
+from functools import partial
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import features, policy, results, runner
-from jcps.envs.base import Env
+from jcps import episodes, features, policy, results, runner, schema
+from jcps.envs.base import check_contexts
 from jcps.features import FeatureSpec
 
-FORMAT = "jcps-learner-1"
+FORMAT = "jcps-learner-2"  # 2: the grouped state of the runner's redesign (issue 17)
 
 
 def _vector(name: str, value, n: int | None = None) -> np.ndarray:
@@ -58,12 +60,39 @@ def _vector(name: str, value, n: int | None = None) -> np.ndarray:
     return a
 
 
-def _one_context(env: Env, context) -> np.ndarray:
+def _one_context(low: np.ndarray, high: np.ndarray, context) -> np.ndarray:
     """One raw context [M], checked against the box; more rows are an error."""
-    s = env.check_contexts(context)
+    s = check_contexts("user task", low, high, context)
     if s.shape[0] != 1:
         raise ValueError(f"one context at a time: got {s.shape[0]} rows {s.tolist()}")
     return s[0]
+
+
+def _boxes(context_low, context_high, param_low, param_high, initial_mean):
+    """The boxes and the initial mean as checked float vectors."""
+    c_lo = _vector("context_low", context_low)
+    c_hi = _vector("context_high", context_high, len(c_lo))
+    if np.any(c_hi <= c_lo):
+        raise ValueError(f"context_high must exceed context_low: {c_lo} vs {c_hi}")
+    a_lo = _vector("param_low", param_low)
+    a_hi = _vector("param_high", param_high, len(a_lo))
+    if np.any(a_hi < a_lo):
+        raise ValueError(f"param_high must not be below param_low: {a_lo} vs {a_hi}")
+    mean0 = _vector("initial_mean", initial_mean, len(a_lo))
+    if np.any((mean0 < a_lo) | (mean0 > a_hi)):
+        raise ValueError(f"initial_mean {mean0.tolist()} lies outside the parameter box")
+    return c_lo, c_hi, a_lo, a_hi, mean0
+
+
+def _check_length(update_every, max_episodes) -> None:
+    for name, v in (("update_every", update_every), ("max_episodes", max_episodes)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if max_episodes % update_every:
+        raise ValueError(
+            f"max_episodes = {max_episodes} is not a multiple of update_every = "
+            f"{update_every}: the learner updates after every {update_every} episodes"
+        )
 
 
 class Learner:
@@ -84,8 +113,10 @@ class Learner:
         update_every: episodes between two policy updates.
         max_episodes: the run's length (sizes the history buffers).
         seed: the run's random seed (as ``runner.make_run``'s key).
-        hyper: a ``runner.Hyper`` or a dict of its fields (ε, σ0, τ, H, …).
-        algorithm: further ``runner.Static`` fields (``n_samples_per_update``, …).
+        hyper: a ``schema.Hyper`` or a dict of flat names (``epsilon``, ``sigma0``,
+            ``tau``, ``H``, ``svr_C``, …, as in experiment files).
+        algorithm: flat settings of ``schema.make_static`` (``n_samples_per_update``,
+            ``dual_iters``, ``pubsve_capacity``, …).
         feature_options: ``n_components`` and ``gamma`` of the Nyström features.
     """
 
@@ -103,40 +134,22 @@ class Learner:
         update_every: int = 100,
         max_episodes: int = 10000,
         seed: int = 0,
-        hyper: runner.Hyper | dict | None = None,
+        hyper: schema.Hyper | dict | None = None,
         algorithm: dict | None = None,
         feature_options: dict | None = None,
     ):
-        c_lo = _vector("context_low", context_low)
-        c_hi = _vector("context_high", context_high, len(c_lo))
-        if np.any(c_hi <= c_lo):
-            raise ValueError(f"context_high must exceed context_low: {c_lo} vs {c_hi}")
-        a_lo = _vector("param_low", param_low)
-        a_hi = _vector("param_high", param_high, len(a_lo))
-        if np.any(a_hi < a_lo):
-            raise ValueError(f"param_high must not be below param_low: {a_lo} vs {a_hi}")
-        mean0 = _vector("initial_mean", initial_mean, len(a_lo))
-        if np.any((mean0 < a_lo) | (mean0 > a_hi)):
-            raise ValueError(f"initial_mean {mean0.tolist()} lies outside the parameter box")
-        for name, v in (("update_every", update_every), ("max_episodes", max_episodes)):
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        if max_episodes % update_every:
-            raise ValueError(
-                f"max_episodes = {max_episodes} is not a multiple of update_every = "
-                f"{update_every}: the learner updates after every {update_every} episodes"
-            )
+        c_lo, c_hi, a_lo, a_hi, mean0 = _boxes(
+            context_low, context_high, param_low, param_high, initial_mean
+        )
+        _check_length(update_every, max_episodes)
         hyper = hyper or {}
-        hyper_dict = hyper._asdict() if isinstance(hyper, runner.Hyper) else dict(hyper)
-        unknown = set(hyper_dict) - set(runner.Hyper._fields)
-        if unknown:
-            raise ValueError(f"unknown hyperparameter(s) {sorted(unknown)}")
-        hyper = runner.Hyper(**{k: float(v) for k, v in hyper_dict.items()})
-        runner.check_hyper(hyper)
+        flat = schema.flat_hyper(hyper) if isinstance(hyper, schema.Hyper) else dict(hyper)
+        hyper = schema.make_hyper(**{k: float(v) for k, v in flat.items()})
+        schema.check_hyper(hyper)
         feature_options = dict(feature_options or {})
         spec = FeatureSpec(features, len(c_lo), **feature_options)
         algorithm = dict(algorithm or {})
-        static = runner.Static(
+        static = schema.make_static(
             spec,
             n_updates=runner.n_updates_for(max_episodes, update_every),
             update_every=update_every,
@@ -156,29 +169,22 @@ class Learner:
             update_every=update_every,
             max_episodes=max_episodes,
             seed=seed,
-            hyper=hyper._asdict(),
+            hyper=schema.flat_hyper(hyper),
             algorithm=algorithm,
             feature_options=feature_options,
         )
         self.static, self.hyper = static, hyper
-        self._env = Env(
-            name="user task",
-            context_low=c_lo,
-            context_high=c_hi,
-            action_low=a_lo,
-            action_high=a_hi,
-            initial_mean=mean0,
-            test_contexts=c_lo[None],
-            test_optimum=np.zeros(1),
-            reward_fn=None,
+        self._box = (c_lo, c_hi)
+        dtype = jnp.result_type(float)
+        self._task = episodes.Task(
+            *(jnp.asarray(x, dtype) for x in (c_lo, c_hi, a_lo, a_hi, mean0))
         )
-        core = runner.make_core(static, self._env)
-        self._sample_batch = jax.jit(core.sample_batch)
-        self._choose = jax.jit(core.choose)
-        self._observe = jax.jit(core.observe)
-        self._learn = jax.jit(core.learn)
+        self._sample_batch = jax.jit(partial(runner.sample_batch, static, self._task))
+        self._choose = jax.jit(partial(runner.choose, static, self._task))
+        self._observe = jax.jit(partial(runner.observe, static))
+        self._learn = jax.jit(partial(runner.learn, static))
         self._sample_at = jax.jit(self._sample_for_context)
-        state, keys = jax.jit(core.init)(hyper, jax.random.key(seed))
+        state, keys = jax.jit(partial(runner.init, static, self._task))(hyper, jax.random.key(seed))
         self._state = state
         self._update_keys = keys
         self._i = 0  # updates done
@@ -186,11 +192,9 @@ class Learner:
 
     # ----------------------------------------------------------------- internals
     def _sample_for_context(self, state, u, key):
-        dtype = jnp.result_type(float)
         phi = features.apply(self.static.features, state.feature_params, u)
-        lo = jnp.asarray(self._env.action_low, dtype)
-        hi = jnp.asarray(self._env.action_high, dtype)
-        return policy.sample(key, state.policy, phi, lo, hi)
+        task = self._task
+        return policy.sample(key, state.method.policy, phi, task.action_low, task.action_high)
 
     def _new_batch(self):
         self.__dict__.update(self._next_batch(self._state, self._i))
@@ -199,7 +203,7 @@ class Learner:
         """The attributes of a fresh batch after ``i`` updates (assigned at once by the
         caller, so that an interrupt leaves either the old batch or the new one)."""
         ue = self.static.update_every
-        M, N = self._env.n_context_dims, self._env.n_action_dims
+        M, N = self._task.context_low.shape[0], self._task.action_low.shape[0]
         dtype = np.dtype(jnp.result_type(float))
         new = dict(
             _u=np.zeros((ue, M), dtype),
@@ -208,7 +212,7 @@ class Learner:
             _arms=np.zeros(ue, np.int32),
             _asked=0,
             _told=0,
-            _bandit=state.bandit,
+            _bandit=state.selection,
             _drawn=None,
         )
         if i < self.static.n_updates:
@@ -222,7 +226,8 @@ class Learner:
         return new
 
     def _raw(self, u):
-        return self._env.context_low + u * (self._env.context_high - self._env.context_low)
+        lo, hi = self._box
+        return lo + u * (hi - lo)
 
     # --------------------------------------------------------------------- API
     @property
@@ -236,15 +241,15 @@ class Learner:
     @property
     def policy(self) -> policy.PolicyState:
         """The current upper-level policy (W, Σ) as NumPy arrays."""
-        return policy.PolicyState(*(np.asarray(a) for a in self._state.policy))
+        return policy.PolicyState(*(np.asarray(a) for a in self._state.method.policy))
 
     def mean(self, context) -> np.ndarray:
         """The deterministic policy's parameters W φ(s) for one raw context."""
-        s = _one_context(self._env, context)
-        u = jnp.asarray(self._env.normalise(s), jnp.result_type(float))
+        s = _one_context(*self._box, context)
+        u = jnp.asarray((s - self._box[0]) / (self._box[1] - self._box[0]), jnp.result_type(float))
         phi = features.apply(self.static.features, self._state.feature_params, u)
-        lo, hi = self._env.action_low, self._env.action_high
-        return np.asarray(policy.mean(self._state.policy, phi, lo, hi))
+        lo, hi = self._task.action_low, self._task.action_high
+        return np.asarray(policy.mean(self._state.method.policy, phi, lo, hi))
 
     def ask(self, context=None) -> tuple[np.ndarray, np.ndarray]:
         """The next episode: (raw context [M], parameters [N]) to run.
@@ -279,9 +284,9 @@ class Learner:
         elif context is None:
             u, theta = self._drawn[0][j], self._drawn[1][j]
         else:
-            s = _one_context(self._env, context)
+            s = _one_context(*self._box, context)
             dtype = jnp.result_type(float)
-            u = np.asarray(self._env.normalise(s), dtype)
+            u = np.asarray((s - self._box[0]) / (self._box[1] - self._box[0]), dtype)
             key = jax.random.fold_in(self._key_select, 1 + j)
             theta = np.asarray(self._sample_at(self._state, jnp.asarray(u), key))
         self._u[j], self._theta[j] = u, theta
@@ -300,7 +305,7 @@ class Learner:
         r = _reward_value(reward, self._r.dtype)
         j = self._told
         if context is not None:
-            s = _one_context(self._env, context)
+            s = _one_context(*self._box, context)
             if not np.allclose(s, self._raw(self._u[j].astype(float)), rtol=1e-6, atol=1e-9):
                 raise ValueError(
                     f"tell() got context {s.tolist()} but the episode was asked for "
@@ -310,7 +315,7 @@ class Learner:
         # exception (Ctrl-C, out of memory) in the update leaves the learner as it was.
         bandit = self._bandit
         if self.static.context_selection != "uniform":
-            bandit = self._observe(
+            bandit, _ = self._observe(
                 self.hyper,
                 self._state,
                 bandit,
@@ -332,7 +337,7 @@ class Learner:
             bandit,
             self._key_select,
         )
-        metrics = {k: np.asarray(v).item() for k, v in metrics.items()}  # waits for it
+        metrics = {k: np.asarray(v).item() for k, v in _flat(metrics).items()}  # waits for it
         jax.block_until_ready(state)
         nxt = self._next_batch(state, self._i + 1)
         self.__dict__.update(_state=state, _i=self._i + 1, **nxt)
@@ -374,6 +379,12 @@ class Learner:
             raise
         except Exception as err:  # truncated, not a zip, no meta: one clear error
             raise ValueError(f"{path} is not a readable jcps learner file: {err!r}") from None
+        if isinstance(meta, dict) and meta.get("format") == "jcps-learner-1":
+            raise ValueError(
+                f"{path} was saved by jcps before the runner's redesign (format "
+                "jcps-learner-1), whose state this version cannot continue bit for bit; "
+                "start a new Learner with the file's meta['config'] settings"
+            )
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise ValueError(f"{path}: not a jcps learner file ({meta!r:.80})")
         # The policy and the batch must be finite (the bandit's "no reward yet" is NaN).
@@ -397,7 +408,7 @@ class Learner:
         self._state = jax.tree.unflatten(
             treedef, [jnp.asarray(arrays[f"state_{i}"]) for i in range(len(leaves))]
         )
-        if not all(np.all(np.isfinite(np.asarray(x))) for x in self._state.policy):
+        if not all(np.all(np.isfinite(np.asarray(x))) for x in self._state.method.policy):
             raise ValueError(f"{path}: the policy (W, Σ) is not finite: the file was altered")
         self._update_keys = jax.random.wrap_key_data(jnp.asarray(arrays["update_keys"]))
         self._i = meta["i"]
@@ -413,6 +424,15 @@ class Learner:
         self._r, self._arms = arrays["r"].copy(), arrays["arms"].copy()
         self._asked, self._told = meta["asked"], meta["told"]
         return self
+
+
+def _flat(stats: dict) -> dict:
+    """``runner.learn``'s records with the components' ``Info`` tuples inlined."""
+    out = {}
+    for name, value in stats.items():
+        if value is not None:
+            out |= value._asdict() if hasattr(value, "_asdict") else {name: value}
+    return out
 
 
 def _reward_value(reward, dtype) -> float:

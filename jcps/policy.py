@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jcps.kernels import full_precision
+
 # Added to Σ after every fit so that it stays positive definite when the weights
 # collapse onto one sample (Σ d_i² → 1). Small against any σ that still explores.
 SIGMA_JITTER = 1e-12
@@ -42,11 +44,13 @@ def init(initial_mean: Float[Array, " N"], n_features: int, sigma0) -> PolicySta
     return PolicyState(W, Sigma)
 
 
+@full_precision
 def mean(state: PolicyState, phi: Float[Array, " F"], low, high) -> Float[Array, " N"]:
     """Deterministic policy W φ(s), clipped to the action box."""
     return jnp.clip(state.W @ phi, low, high)
 
 
+@full_precision
 def sample(key: jax.Array, state: PolicyState, phi: Float[Array, " F"], low, high):
     """θ ~ N(W φ, Σ), clipped to the action box (the clipped θ is stored and fitted)."""
     L = jnp.linalg.cholesky(state.Sigma)
@@ -54,6 +58,7 @@ def sample(key: jax.Array, state: PolicyState, phi: Float[Array, " F"], low, hig
     return jnp.clip(state.W @ phi + L @ z, low, high)
 
 
+@full_precision
 def fit(
     phi: Float[Array, "n F"],
     theta: Float[Array, "n N"],

@@ -29,7 +29,6 @@ Example:
 
 from __future__ import annotations
 
-import os
 from functools import partial
 from typing import NamedTuple
 
@@ -37,7 +36,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps.kernels import rbf
+from jcps.kernels import full_precision, rbf
 
 # Coordinate steps per loop iteration: the sweep is sequential, so loop overhead,
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
@@ -90,10 +89,9 @@ def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=N
         lam0: a warm start.
         impl: "xla" (a ``fori_loop`` of coordinate steps), "pallas" (the whole solve
             in one kernel, ``jcps.sor_pallas``; interpreted off a GPU) or "auto":
-            "pallas" on a GPU, "xla" elsewhere (the environment variable
-            ``JCPS_PUBSVE_IMPL=xla|pallas`` overrides it). The two agree to rounding.
+            "pallas" on a GPU, "xla" elsewhere. The two agree to rounding.
 
-    ``impl`` is resolved on every call (``JCPS_PUBSVE_IMPL`` included); the jitted
+    ``impl`` is resolved on every call; the jitted
     solver compiles once per shape and implementation, not once per eager call.
 
     Returns:
@@ -103,6 +101,7 @@ def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=N
 
 
 @partial(jax.jit, static_argnames=("max_sweeps", "impl"))
+@full_precision
 def _fit(
     s: Float[Array, "n M"],
     r: Float[Array, " n"],
@@ -146,17 +145,18 @@ def _fit(
 
 
 def _resolve(impl: str) -> str:
-    """ "auto" → ``JCPS_PUBSVE_IMPL`` if set, else "pallas" on a GPU, "xla" elsewhere."""
+    """ "auto" → "pallas" on a GPU, "xla" elsewhere (runs pass theirs explicitly:
+    ``Static.pubsve.impl`` is recorded in every sweep's hash)."""
     if impl not in IMPLS:
         raise ValueError(f"pubsve: impl must be one of {IMPLS}, got {impl!r}")
     if impl != "auto":
         return impl
-    override = os.environ.get("JCPS_PUBSVE_IMPL")
-    if override is not None:
-        if override not in IMPLS[1:]:
-            raise ValueError(f"JCPS_PUBSVE_IMPL must be one of {IMPLS[1:]}, got {override!r}")
-        return override
-    return "pallas" if jax.default_backend() == "gpu" else "xla"
+    return default_impl(jax.default_backend())
+
+
+def default_impl(backend: str) -> str:
+    """The implementation "auto" resolves to on a backend ("gpu", "cpu", …)."""
+    return "pallas" if backend == "gpu" else "xla"
 
 
 def _sor_xla(Q, rs, diag, mask, lam, omega, tol_abs, max_sweeps: int):
@@ -189,6 +189,7 @@ def _sor_xla(Q, rs, diag, mask, lam, omega, tol_abs, max_sweeps: int):
     return lam, k, change
 
 
+@full_precision
 def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     """V̂(s) = min r + Σλ/H + Σ λ_i k(s_i, s)."""
     b = jnp.sum(model.lam) / model.H
@@ -205,6 +206,7 @@ def incremental_fit(previous, s_new, r_new, mask_new, H, gamma, omega=1.0, tol=1
 
 
 @partial(jax.jit, static_argnames=("max_sweeps", "impl"))
+@full_precision
 def _incremental_fit(
     previous: PubsveModel,
     s_new: Float[Array, "k M"],

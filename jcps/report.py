@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from jcps import results
+from jcps import methods, results
 
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_TESTED = (
     "reproduced",
@@ -385,7 +385,7 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
         paper_row = next(
             (r for r in rows if r["update_every"] == ue and r.get("epsilon") == eps), None
         )
-        label = "aC-REPS" if method == "acreps" else "C-REPS"
+        label = methods.label(method)
         words = f"the best {label} configuration is update every {ue}, ε = {eps:g}"
         if paper_row is None:
             why = "not run yet" if ue in exp.cfg["grid"]["update_every"] else "not in the grid"
@@ -1033,6 +1033,11 @@ def _md_table(header: list[str], rows: list[list]) -> list[str]:
 
 def markdown(rep: dict) -> str:
     """The report as Markdown: the claim table first, then the evidence."""
+    return "\n".join(_md_claims(rep) + _md_tables(rep["tables"])) + "\n"
+
+
+def _md_claims(rep: dict) -> list[str]:
+    """The claim table, the rules and the provenance."""
     lines = [
         f"# Reproduction report: {rep['root']}",
         "",
@@ -1071,7 +1076,16 @@ def markdown(rep: dict) -> str:
         ["results", "where they come from"],
         [[k, results.provenance_line(v)] for k, v in rep["sources"].items()],
     )
-    t = rep["tables"]
+    return lines
+
+
+def _md_tables(t: dict) -> list[str]:
+    """The evidence tables that the report has."""
+    return _md_wilcoxon(t) + _md_selection(t) + _md_fig5(t) + _md_studies(t)
+
+
+def _md_wilcoxon(t: dict) -> list[str]:
+    lines = []
     if "catapult_wilcoxon" in t:
         lines += ["", "## Fig. 3(b): the Wilcoxon tables (aC-REPS vs C-REPS)", ""]
         for name, table in t["catapult_wilcoxon"].items():
@@ -1085,6 +1099,11 @@ def markdown(rep: dict) -> str:
                 + " (ε ascending)"
             )
             lines.append("")
+    return lines
+
+
+def _md_selection(t: dict) -> list[str]:
+    lines = []
     for name in ("rastrigin", "catapult", "arm"):
         rows = t.get(f"{name}_selection")
         if not rows:
@@ -1131,6 +1150,11 @@ def markdown(rep: dict) -> str:
                 for r in t["rastrigin_divergence"]
             ],
         )
+    return lines
+
+
+def _md_fig5(t: dict) -> list[str]:
+    lines = []
     if t.get("fig5_studies"):
         lines += ["", "## Fig. 5: what drives the bandit, and its variants", ""]
         lines += _md_table(
@@ -1157,6 +1181,11 @@ def markdown(rep: dict) -> str:
                 for r in t["fig5_studies"]
             ],
         )
+    return lines
+
+
+def _md_studies(t: dict) -> list[str]:
+    lines = []
     if t.get("catapult_ridge"):
         lines += ["", "## Catapult at update every 200: ridge, ridge on the constant, σ0", ""]
         lines += _md_table(
@@ -1213,7 +1242,7 @@ def markdown(rep: dict) -> str:
                 for r in t["arm_sigma"]
             ],
         )
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def write(root: Path, studies: Path | None = None) -> tuple[Path, Path]:

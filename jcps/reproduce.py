@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--studies", action="store_true", help="also run experiments/studies/*.toml"
     )
+    parser.add_argument(
+        "--pubsve-impl", choices=("xla", "pallas"), help="as python -m jcps.sweep's"
+    )
     args = parser.parse_args(argv)
     root = Path(args.results or f"results/{args.profile}")
     exps, outs = [], []
@@ -47,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     except config.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.pubsve_impl:
+        exps = [e.with_algorithm(pubsve_impl=args.pubsve_impl) for e in exps]
     t0 = time.perf_counter()
     # Every experiment's compilations go to one pool up front, so that later
     # experiments compile while earlier ones run (results do not depend on it).

@@ -46,8 +46,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from jcps.kernels import rbf
+from jcps.kernels import full_precision, nystroem_normaliser, rbf
 
+# Bumped when a change of code alters the fit (see ``creps.VERSION``).
+# 2: ADMM on the Nyström primal (was FISTA on the dual, 300 steps, 64 landmarks).
+VERSION = 2
 N_BISECT = 30  # brackets shrink by 2^-30: below float32 resolution
 # ADMM (Nyström path): penalty in standardised units (C = 1) and over-relaxation;
 # ρ = 3 converged fastest over n = 200 … 5000, M = 1, 2, γ = 0.5 … 30 (docs/decisions.md).
@@ -107,6 +110,7 @@ def _prox(v, t, epsilon, C, mask):
 
 # Jitted with its static budget: compiled once per shape, not per eager call.
 @partial(jax.jit, static_argnames=("n_iter",))
+@full_precision
 def fit(
     s: Float[Array, "n M"],
     y: Float[Array, " n"],
@@ -159,7 +163,7 @@ def fit(
         b = _intercept(beta, f - z, mask, C, epsilon, b_of_mu)
         model = SVRModel(s, beta, b, y_mean, y_scale, gamma)
     else:
-        normaliser = nystroem_normaliser(gamma, landmarks)
+        normaliser = nystroem_normaliser(rbf(gamma, landmarks, landmarks), 1e-7)
         Z = jnp.where(mask[:, None], rbf(gamma, s, landmarks) @ normaliser, 0.0)
         w, b, beta = _admm(Z, z, mask, C, epsilon, n_iter, beta0)
         f = Z @ w
@@ -269,6 +273,7 @@ def _intercept(beta, grad, mask, C, epsilon, fallback):
     return jnp.where(jnp.any(free), b_free, b_mid)
 
 
+@full_precision
 def predict(model: SVRModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     """r̃(s) in the rewards' units."""
     if model.landmarks is None:
@@ -278,14 +283,6 @@ def predict(model: SVRModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     return model.y_mean + model.y_scale * z
 
 
-def nystroem_normaliser(gamma, landmarks: Float[Array, "m M"]) -> Float[Array, "m m"]:
-    """K_mm^{-1/2} by eigendecomposition, eigenvalues below 1e-7 · max dropped."""
-    evals, evecs = jnp.linalg.eigh(rbf(gamma, landmarks, landmarks))
-    keep = evals > 1e-7 * jnp.max(evals)
-    inv_sqrt = jnp.where(keep, 1.0 / jnp.sqrt(jnp.where(keep, evals, 1.0)), 0.0)
-    return (evecs * inv_sqrt) @ evecs.T
-
-
 def default_landmarks(n_context_dims: int) -> int:
     """16 landmarks on 1-D contexts, 8 per axis on more (docs/decisions.md).
 
@@ -293,11 +290,3 @@ def default_landmarks(n_context_dims: int) -> int:
     as closely as 100 for γ = 3.3 … 30; in 2-D, 64 (8 per axis) are needed at γ = 10.
     """
     return 16 if n_context_dims == 1 else 8**n_context_dims
-
-
-def grid_landmarks(n_landmarks: int, n_context_dims: int, dtype=None) -> Float[Array, "m M"]:
-    """About ``n_landmarks`` points on a regular grid over [0, 1]^M (at least 2 per axis)."""
-    per_axis = max(2, round(n_landmarks ** (1.0 / n_context_dims)))
-    axis = jnp.linspace(0.0, 1.0, per_axis, dtype=dtype or jnp.result_type(float))
-    mesh = jnp.meshgrid(*([axis] * n_context_dims), indexing="ij")
-    return jnp.stack([m.reshape(-1) for m in mesh], axis=-1)

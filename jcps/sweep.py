@@ -24,6 +24,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from importlib import metadata
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -86,21 +87,76 @@ def compile_workers(n_configs: int) -> int:
     return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
 
 
-def _config_hash(exp: config.Experiment, method: str, update_every: int, n_devices: int = 1) -> str:
+def switches(exp: config.Experiment, backend: str) -> dict:
+    """The numerical switches that ``exp`` leaves to the backend, resolved: PUBSVE's
+    implementation (the Pallas kernel on GPUs, the XLA loop elsewhere, unless
+    [algorithm] pubsve_impl names one) and the environment's own (the arm's
+    simulator). Recorded in the manifest and part of the configuration hash."""
+    from jcps import envs, pubsve
+
+    out = {"pubsve_impl": exp.algorithm.get("pubsve_impl", pubsve.default_impl(backend))}
+    return out | envs.switches(exp.env, backend, **exp.env_kwargs)
+
+
+def _config_hash(
+    exp: config.Experiment,
+    method: str,
+    update_every: int,
+    n_devices: int = 1,
+    backend: str | None = "cpu",
+) -> str:
     """What determines one configuration's arrays (not the profile's name): the
-    resolved config (dtype included), the solvers' versions and, where it is not 1, the
-    device count (float32 runs vectorised for other shard shapes differ by rounding,
-    which chaotic learning runs amplify; single-device hashes predate this key)."""
+    resolved config (dtype included), the solvers' versions, the numerical switches
+    resolved for ``backend`` and, where it is not 1, the device count (float32 runs
+    vectorised for other shard shapes differ by rounding, which chaotic learning runs
+    amplify; single-device hashes predate this key).
+
+    ``backend=None`` gives the hash before the switches were recorded (hash scheme
+    1), which ``hash_status`` still accepts where the switches equal what they were
+    then resolved to."""
     from jcps import runner
 
     payload = exp.resolved() | {"method": method, "update_every": update_every}
+    # An explicit [algorithm] pubsve_impl is hashed as a switch (the same arrays as the
+    # default that resolves to it), not as a setting.
+    payload["algorithm"] = {k: v for k, v in exp.algorithm.items() if k != "pubsve_impl"}
     payload["numerics"] = runner.numerics(exp.static(method, update_every))
     if n_devices != 1:
         payload["n_devices"] = n_devices
+    if backend is not None:
+        payload["switches"] = switches(exp, backend)
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _platform(device_kind: str) -> str:
+    """A manifest's device kind ("cpu", "NVIDIA H100 80GB HBM3") -> its backend."""
+    return "cpu" if device_kind.lower() == "cpu" else "gpu"
+
+
+def hash_status(
+    exp: config.Experiment, method: str, ue: int, stored: str, n_dev: int, backend: str, entry: dict
+) -> str | None:
+    """Whether a stored configuration file matches what this sweep would compute:
+    "current" (its hash is today's), "scheme 1" (a hash from before the switches were
+    hashed, computed where they resolved as they do now: the same arrays), or None.
+
+    A scheme-1 file's switches were the defaults of the backend that wrote it
+    (``entry``'s device): "auto" PUBSVE and simulator choices resolved there.
+    """
+    if stored == _config_hash(exp, method, ue, n_dev, backend):
+        return "current"
+    written_on = _platform(entry.get("device", "cpu"))
+    if stored == _config_hash(exp, method, ue, n_dev, None):
+        from jcps import envs, pubsve
+
+        then = {"pubsve_impl": pubsve.default_impl(written_on)}
+        then |= envs.switches(exp.env, written_on, **exp.env_kwargs)
+        if then == switches(exp, backend):
+            return "scheme 1"
+    return None
 
 
 def check_writable(out: Path) -> None:
@@ -162,10 +218,11 @@ def resolved_git(git: dict) -> dict:
 
 def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
     """Check every configuration file of ``out`` against the current solvers: its stored
-    config_hash equals the hash computed now (which carries ``runner.NUMERICS``) or it
-    does not. The manifest's entries get ``numerics`` (verified) or ``stale: true``, so
-    that the report can say which results predate a solver change; a device sweep's
-    git record is resolved to the commit that ran (``resolved_git``).
+    config_hash is what the current code computes for it (``hash_status``, on the
+    backend that wrote it) or it is not. The manifest's entries get ``numerics``
+    (verified) or ``stale: true``, so that the report can say which results predate a
+    solver change; a device sweep's git record is resolved to the commit that ran
+    (``resolved_git``).
 
     Returns:
         {file name: whether it matches the current solvers}.
@@ -182,12 +239,16 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
         stored = str(results.load_npz(out / name).get("config_hash"))
         entry = manifest.setdefault("configurations", {}).setdefault(name, {})
         n_dev = entry.get("device_count", manifest.get("device", {}).get("count", 1))
-        ok = stored == _config_hash(exp, method, ue, n_dev)
-        entry["stale"] = not ok
-        if ok:
+        entry.setdefault("device", manifest.get("device", {}).get("kind", "cpu"))
+        written_on = _platform(entry["device"])
+        status = hash_status(exp, method, ue, stored, n_dev, written_on, entry)
+        entry["stale"] = status is None
+        if status:
             entry["numerics"] = runner.numerics(exp.static(method, ue))
             entry["numerics_verified"] = "config_hash recomputed with the current solvers"
-        found[name] = ok
+            entry["hash_scheme"] = 2 if status == "current" else 1
+            entry.setdefault("switches", switches(exp, written_on))
+        found[name] = status is not None
     manifest["git"] = resolved_git(manifest.get("git", {}))
     if "commit" in manifest["git"]:
         manifest["git_commit"] = _git_commit(manifest["git"])
@@ -209,6 +270,188 @@ def run_experiment(
     return start_experiment(exp, out, resume)(progress)
 
 
+class _Layout(NamedTuple):
+    """How a sweep's runs are cut into device calls: run i is grid point i // R
+    with seed i % R; chunks of equal shape (one compilation) bound the memory; the
+    padding repeats the last run."""
+
+    G: int  # grid points
+    R: int  # seeds
+    chunk: int  # runs per device call
+    n_chunks: int
+    point_of: np.ndarray  # [padded] grid point of each run
+    seed_of: np.ndarray  # [padded] seed index of each run
+
+    @property
+    def batch(self) -> int:
+        return self.G * self.R
+
+
+def _layout(exp: config.Experiment, n_dev: int) -> _Layout:
+    G, R = len(exp.grid_points), exp.n_runs
+    batch = G * R
+    chunk = min(batch, exp.max_batch) if exp.max_batch > 0 else batch
+    chunk = -(-chunk // n_dev) * n_dev
+    n_chunks = -(-batch // chunk)
+    run_index = np.minimum(np.arange(n_chunks * chunk), batch - 1)
+    return _Layout(G, R, chunk, n_chunks, run_index // R, run_index % R)
+
+
+def _inputs(exp: config.Experiment, lay: _Layout, sharding) -> list:
+    """The (hyper, key data) of every chunk, as arrays sharded over the devices."""
+    import jax
+
+    from jcps import schema
+
+    dtype = np.dtype(exp.dtype)
+    points = exp.grid_points
+    flat = {
+        name: np.asarray([p.get(name, exp.hyper.get(name, default)) for p in points], dtype)[
+            lay.point_of
+        ]
+        for name, default in schema.flat_hyper(schema.Hyper()).items()
+    }
+    hyper = schema.make_hyper(**flat)
+    # Common random numbers: the same R seed keys at every grid point. Keys travel as
+    # raw data so that every process can hand over its own shard (multi-process runs).
+    key_data = jax.random.key_data(jax.random.split(jax.random.key(exp.seed), lay.R))
+    keys = np.asarray(key_data)[lay.seed_of]
+
+    def global_array(x):  # each process supplies the shards of its own devices
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    c = lay.chunk
+    return [
+        (
+            jax.tree.map(lambda x, i=i: global_array(x[i * c : (i + 1) * c]), hyper),
+            global_array(keys[i * c : (i + 1) * c]),
+        )
+        for i in range(lay.n_chunks)
+    ]
+
+
+def _new_manifest(exp, env, devices, sw: dict) -> dict:
+    import jax
+
+    git = git_provenance()
+    return {
+        "config": exp.resolved(),
+        "git_commit": _git_commit(git),
+        "git": git,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "versions": _versions(),
+        "device": {
+            "platform": devices[0].platform,
+            "kind": devices[0].device_kind,
+            "count": len(devices),
+            "processes": jax.process_count(),
+            "host": platform.node(),
+        },
+        "switches": sw,  # the numerical switches this sweep resolved (sweep.switches)
+        # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
+        "env_params": {
+            k: v
+            for k, v in (env.params if isinstance(env.params, dict) else {}).items()
+            if isinstance(v, str | int | float | bool)
+        },
+        "configurations": {},
+    }
+
+
+def _earlier(manifest: dict, path: Path, resume: bool) -> dict:
+    """Carry an earlier manifest's configuration entries into ``manifest``."""
+    earlier = {}
+    if resume and path.exists():
+        try:
+            earlier = results.load_json(path)
+        except (OSError, ValueError) as err:  # cut short or corrupted: rebuild it
+            warnings.warn(
+                f"{path} is unreadable ({err}); rebuilding it from the configuration files",
+                stacklevel=3,
+            )
+    if earlier:
+        manifest["configurations"] = earlier.get("configurations", {})
+        if "last_sweep" in earlier:  # kept until a sweep here runs something
+            manifest["last_sweep"] = earlier["last_sweep"]
+        for entry in manifest["configurations"].values():  # written before it was recorded
+            entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
+    return earlier
+
+
+def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: int, backend: str):
+    """The configurations still to run, as (method, ue, file name, hash, path)."""
+    todo = []
+    for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
+        name = results.config_file(method, ue)
+        digest = _config_hash(exp, method, ue, n_dev, backend)
+        path = out / name
+        if resume and path.exists():
+            try:
+                stored = results.load_npz(path)
+            except Exception as err:  # a truncated or corrupted file: compute it again
+                warnings.warn(f"{path} is unreadable ({err}); recomputing it", stacklevel=3)
+                stored = {}
+            entry = manifest["configurations"].get(name, {})
+            if "manifest_entry" in stored and (
+                entry.get("config_hash") != str(stored.get("config_hash")) or entry.get("stale")
+            ):
+                # killed between the file and the manifest (or the entry is an older
+                # file's): the file carries its own entry
+                entry = json.loads(str(stored["manifest_entry"]))
+            stored_hash = str(stored.get("config_hash"))
+            if hash_status(exp, method, ue, stored_hash, n_dev, backend, entry):
+                manifest["configurations"][name] = entry
+                continue
+            stored_devices = entry.get("device_count", earlier.get("device", {}).get("count", 1))
+            if (
+                n_dev > 1
+                and stored_devices == 1
+                and hash_status(exp, method, ue, stored_hash, 1, backend, entry)
+            ):
+                raise ValueError(
+                    f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
+                    "float32 runs differ between shard shapes, so resuming would mix "
+                    "them; use another --out, or delete the file to recompute it"
+                )
+        todo.append((method, ue, name, digest, path))
+    return todo
+
+
+def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int) -> Callable:
+    """``compile_config(method, ue) -> (static, compiled, seconds)`` (thread-safe)."""
+    import jax
+    from jax.sharding import PartitionSpec
+
+    from jcps import runner
+
+    def compile_config(method, ue):
+        static = exp.static(method, ue, sw)
+        run_one = runner.make_run(static, env)
+
+        def run_kept(hyper, key_data):  # only what is saved leaves
+            state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
+            return state.method.policy, metrics
+
+        batched = jax.vmap(run_kept)
+        if n_dev > 1:  # each device runs its own runs: nothing for the partitioner to guess
+            # (a Pallas kernel, such as PUBSVE's SOR on GPUs, has no partitioning rule)
+            batched = jax.shard_map(
+                batched,
+                mesh=mesh,
+                in_specs=PartitionSpec("runs"),
+                out_specs=PartitionSpec("runs"),
+                check_vma=False,
+            )
+        t = time.perf_counter()
+        # x64 is thread-local: a float64 experiment compiles in float64 without turning
+        # the other experiments of the process (``jcps.reproduce``) into float64.
+        with jax.enable_x64(exp.dtype == "float64"):
+            compiled = jax.jit(batched).lower(*first_chunk).compile()
+        return static, compiled, time.perf_counter() - t
+
+    return compile_config
+
+
 def start_experiment(
     exp: config.Experiment,
     out: str | Path,
@@ -224,14 +467,9 @@ def start_experiment(
     not depend on it. Without a pool the experiment gets its own.
     """
     import jax
-
-    if exp.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
-    from tqdm.auto import tqdm
 
-    from jcps import envs, runner
+    from jcps import envs
 
     out = Path(out)
     if jax.process_index() == 0:  # one process writes (several may share the folder)
@@ -240,258 +478,190 @@ def start_experiment(
             stale.unlink(missing_ok=True)
     else:
         out.mkdir(parents=True, exist_ok=True)
-    env = envs.make(exp.env, **exp.env_kwargs)
-    dtype = jnp.dtype(exp.dtype)
-    points = exp.grid_points
-    G, R = len(points), exp.n_runs
-
+    backend = jax.default_backend()
+    sw = switches(exp, backend)
+    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
+    env = envs.make(exp.env, **(exp.env_kwargs | env_switches))
     devices = jax.devices()
     n_dev = len(devices)
-    batch = G * R
-    # Runs go to the devices in chunks of equal shape (one compilation) so that
-    # memory stays bounded; each run's result does not depend on the chunking.
-    chunk = min(batch, exp.max_batch) if exp.max_batch > 0 else batch
-    chunk = -(-chunk // n_dev) * n_dev
-    n_chunks = -(-batch // chunk)
-    padded = n_chunks * chunk
+    lay = _layout(exp, n_dev)
     mesh = Mesh(np.array(devices), ("runs",))
-    sharding = NamedSharding(mesh, PartitionSpec("runs"))
-
-    # Run i is grid point i // R with seed i % R; the padding repeats the last run.
-    run_index = np.minimum(np.arange(padded), batch - 1)
-    point_of, seed_of = run_index // R, run_index % R
-    hyper = runner.Hyper(
-        **{
-            name: np.asarray(
-                [p.get(name, exp.hyper.get(name, default)) for p in points], dtype=dtype
-            )[point_of]
-            for name, default in runner.Hyper._field_defaults.items()
-        }
-    )
-    # Common random numbers: the same R seed keys at every grid point. Keys travel as
-    # raw data so that every process can hand over its own shard (multi-process runs).
-    keys = np.asarray(jax.random.key_data(jax.random.split(jax.random.key(exp.seed), R)))[seed_of]
-
-    def global_array(x):  # each process supplies the shards of its own devices
-        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
-
-    chunks = [
-        (
-            jax.tree.map(lambda x, i=i: global_array(x[i * chunk : (i + 1) * chunk]), hyper),
-            global_array(keys[i * chunk : (i + 1) * chunk]),
-        )
-        for i in range(n_chunks)
-    ]
-    writer = jax.process_index() == 0  # one process writes; all compute
-
-    def fetch(tree):
-        if jax.process_count() == 1:
-            return jax.device_get(tree)
-        from jax.experimental import multihost_utils
-
-        return multihost_utils.process_allgather(tree, tiled=True)
-
-    manifest_path = out / "manifest.json"
-    git = git_provenance()
-    manifest = {
-        "config": exp.resolved(),
-        "git_commit": _git_commit(git),
-        "git": git,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "versions": _versions(),
-        "device": {
-            "platform": devices[0].platform,
-            "kind": devices[0].device_kind,
-            "count": n_dev,
-            "processes": jax.process_count(),
-            "host": platform.node(),
-        },
-        # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
-        "env_params": {
-            k: v
-            for k, v in (env.params if isinstance(env.params, dict) else {}).items()
-            if isinstance(v, str | int | float | bool)
-        },
-        "configurations": {},
-    }
-    earlier = {}
-    if resume and manifest_path.exists():
-        try:
-            earlier = results.load_json(manifest_path)
-        except (OSError, ValueError) as err:  # cut short or corrupted: rebuild it
-            warnings.warn(
-                f"{manifest_path} is unreadable ({err}); rebuilding it from the "
-                "configuration files",
-                stacklevel=2,
-            )
-    if earlier:
-        manifest["configurations"] = earlier.get("configurations", {})
-        if "last_sweep" in earlier:  # kept until a sweep here runs something
-            manifest["last_sweep"] = earlier["last_sweep"]
-        for entry in manifest["configurations"].values():  # written before it was recorded
-            entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
-
-    todo = []  # the configurations still to run, in order
-    for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
-        name = results.config_file(method, ue)
-        digest = _config_hash(exp, method, ue, n_dev)
-        path = out / name
-        if resume and path.exists():
-            try:
-                stored = results.load_npz(path)
-            except Exception as err:  # a truncated or corrupted file: compute it again
-                warnings.warn(f"{path} is unreadable ({err}); recomputing it", stacklevel=2)
-                stored = {}
-            if str(stored.get("config_hash")) == digest:
-                entry = manifest["configurations"].get(name, {})
-                if "manifest_entry" in stored and (
-                    entry.get("config_hash") != digest or entry.get("stale")
-                ):
-                    # killed between the file and the manifest (or the entry is an older
-                    # file's): the file carries its own entry
-                    manifest["configurations"][name] = json.loads(str(stored["manifest_entry"]))
-                continue
-            entry = manifest["configurations"].get(name, {})
-            stored_devices = entry.get("device_count", earlier.get("device", {}).get("count", 1))
-            one_device = str(stored.get("config_hash")) == _config_hash(exp, method, ue, 1)
-            if one_device and n_dev > 1 and stored_devices == 1:
-                raise ValueError(
-                    f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
-                    "float32 runs differ between shard shapes, so resuming would mix "
-                    "them; use another --out, or delete the file to recompute it"
-                )
-        todo.append((method, ue, name, digest, path))
+    with jax.enable_x64(exp.dtype == "float64"):
+        chunks = _inputs(exp, lay, NamedSharding(mesh, PartitionSpec("runs")))
+    manifest = _new_manifest(exp, env, devices, sw)
+    earlier = _earlier(manifest, out / "manifest.json", resume)
+    todo = _todo(exp, out, manifest, earlier, resume, n_dev, backend)
     n_skipped = len(exp.methods) * len(exp.update_every) - len(todo)
-
-    def compile_config(method, ue):
-        """Trace and compile one configuration (run in a worker thread)."""
-        static = exp.static(method, ue)
-        run_one = runner.make_run(static, env)
-
-        def run_kept(hyper, key_data):  # only what is saved leaves
-            state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
-            return state.policy, metrics
-
-        batched = jax.vmap(run_kept)
-        if n_dev > 1:  # each device runs its own runs: nothing for the partitioner to guess
-            # (a Pallas kernel, such as PUBSVE's SOR on GPUs, has no partitioning rule)
-            batched = jax.shard_map(
-                batched,
-                mesh=mesh,
-                in_specs=PartitionSpec("runs"),
-                out_specs=PartitionSpec("runs"),
-                check_vma=False,
-            )
-        t = time.perf_counter()
-        compiled = jax.jit(batched).lower(*chunks[0]).compile()
-        return static, compiled, time.perf_counter() - t
 
     # XLA compiles outside the GIL: every configuration is compiled ahead, in
     # parallel, while the earlier ones run; results do not depend on it.
     own_pool = pool is None
     if own_pool:
         pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
+    compile_config = _compiler(exp, env, sw, chunks[0], mesh, n_dev)
     futures = [pool.submit(compile_config, m, ue) for m, ue, *_ in todo]
+    sweep = _Sweep(exp, env, out, manifest, todo, futures, chunks, lay, devices, n_skipped)
 
     def finish(progress: bool = True) -> Path:
-        nonlocal manifest
+        try:
+            return sweep.finish(progress)
+        finally:
+            if own_pool:
+                pool.shutdown(wait=False, cancel_futures=True)
+
+    return finish
+
+
+def _fetch(tree):
+    import jax
+
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+class _Sweep(NamedTuple):
+    """A started experiment: what ``finish`` runs and writes."""
+
+    exp: config.Experiment
+    env: Any
+    out: Path
+    manifest: dict
+    todo: list
+    futures: list
+    chunks: list
+    lay: _Layout
+    devices: list
+    n_skipped: int
+
+    @property
+    def writer(self) -> bool:
+        import jax
+
+        return jax.process_index() == 0  # one process writes; all compute
+
+    def finish(self, progress: bool) -> Path:
+        """Run every compiled configuration as it comes, write it, then the folder."""
+        from tqdm.auto import tqdm
+
         t_sweep = time.perf_counter()
+        show = progress and self.writer
         bar = tqdm(
-            total=len(todo) + n_skipped,
-            initial=n_skipped,
-            desc=exp.name,
+            total=len(self.todo) + self.n_skipped,
+            initial=self.n_skipped,
+            desc=self.exp.name,
             unit="config",
-            disable=not (progress and writer),
+            disable=not show,
             file=sys.stderr,
         )
-        for (method, ue, name, digest, path), future in zip(todo, futures, strict=True):
-            bar.set_postfix_str(f"{name}: compiling")
+        for item, future in zip(self.todo, self.futures, strict=True):
+            bar.set_postfix_str(f"{item[2]}: compiling")
             t0 = time.perf_counter()
             try:
                 static, compiled, t_compile = future.result()
             except BaseException:  # a failed compile or a Ctrl-C: drop the queued ones
-                for f in futures:
+                for f in self.futures:
                     f.cancel()
-                if own_pool:
-                    pool.shutdown(wait=False, cancel_futures=True)
                 raise
-            t1 = time.perf_counter()
-            outs = []
-            bar.set_postfix_str(f"{name}: {batch} runs x {static.n_episodes} episodes")
-            # The configuration's own bar: one step per chunk of runs, with its ETA.
-            inner = tqdm(
-                chunks,
-                desc=f"  {name}",
-                unit="chunk",
-                leave=False,
-                disable=not (progress and writer) or n_chunks == 1,
-                file=sys.stderr,
+            eps = self.run_config(
+                item, static, compiled, (t0, time.perf_counter(), t_compile), show, bar
             )
-            for h_chunk, k_chunk in inner:
-                outs.append(fetch(jax.block_until_ready(compiled(h_chunk, k_chunk))))
-            final_policy, metrics = jax.tree.map(lambda *x: np.concatenate(x), *outs)
-            t2 = time.perf_counter()
-
-            def grid_shape(x):
-                x = np.asarray(x)[:batch]
-                return x.reshape((G, R, *x.shape[1:]))
-
-            arrays = {k: grid_shape(v) for k, v in metrics._asdict().items()}
-            arrays |= {
-                "W": grid_shape(final_policy.W),
-                "Sigma": grid_shape(final_policy.Sigma),
-                "episodes": runner.episodes(static),
-                "config_hash": np.array(digest),
-            }
-            arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in exp.grid}
-            n_eps = batch * static.n_episodes
-            entry = {
-                "method": method,
-                "update_every": ue,
-                "device": devices[0].device_kind,
-                "device_count": n_dev,
-                "compile_time_s": t_compile,  # its own compilation (in parallel with others)
-                "compile_wait_s": t1 - t0,  # what the sweep waited for it
-                "run_time_s": t2 - t1,
-                "episodes_per_s": n_eps / (t2 - t1),
-                "n_runs_total": batch,
-                "numerics": runner.numerics(static),  # solver versions (runner.NUMERICS)
-                "config_hash": digest,
-            }
-            # The file carries its own manifest entry: a kill between the two writes
-            # loses nothing (resume takes the entry back from the file).
-            arrays["manifest_entry"] = np.array(json.dumps(entry))
-            if writer:
-                results.save_npz(path, **arrays)
-            manifest["configurations"][name] = entry
-            bar.set_postfix_str(f"{name}: {n_eps / (t2 - t1):,.0f} episodes/s")
+            bar.set_postfix_str(f"{item[2]}: {eps:,.0f} episodes/s")
             bar.update()
-            if writer:
-                results.save_json(manifest_path, manifest)
         bar.close()
-        if own_pool:
-            pool.shutdown()
-        if todo:
-            manifest["last_sweep"] = {  # this invocation's wall time, compilation included
-                "configurations": [name for _, _, name, _, _ in todo],
+        if self.todo:
+            self.manifest["last_sweep"] = {  # this invocation's wall time, compilation included
+                "configurations": [name for _, _, name, _, _ in self.todo],
                 "wall_time_s": time.perf_counter() - t_sweep,
             }
+        if self.writer:
+            self.write_folder(progress)
+        return self.out
 
-        if not writer:
-            return out
+    def run_config(self, item, static, compiled, times, show: bool, bar) -> float:
+        """Run one configuration's chunks, write its file and manifest entry."""
+        from tqdm.auto import tqdm
+
+        from jcps import runner
+
+        method, ue, name, digest, path = item
+        t0, t1, t_compile = times
+        lay = self.lay
+        bar.set_postfix_str(f"{name}: {lay.batch} runs x {static.n_episodes} episodes")
+        # The configuration's own bar: one step per chunk of runs, with its ETA.
+        inner = tqdm(
+            self.chunks,
+            desc=f"  {name}",
+            unit="chunk",
+            leave=False,
+            disable=not show or lay.n_chunks == 1,
+            file=sys.stderr,
+        )
+        outs = [_fetch(compiled(h, k)) for h, k in inner]
+        final_policy, metrics = jax_concat(outs)
+        t2 = time.perf_counter()
+
+        def grid_shape(x):
+            x = np.asarray(x)[: lay.batch]
+            return x.reshape((lay.G, lay.R, *x.shape[1:]))
+
+        arrays = {k: grid_shape(v) for k, v in runner.flat_metrics(metrics).items()}
+        arrays |= {
+            "W": grid_shape(final_policy.W),
+            "Sigma": grid_shape(final_policy.Sigma),
+            "episodes": runner.episodes_at(static),
+            "config_hash": np.array(digest),
+        }
+        points = self.exp.grid_points
+        arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in self.exp.grid}
+        n_eps = lay.batch * static.n_episodes
+        entry = {
+            "method": method,
+            "update_every": ue,
+            "device": self.devices[0].device_kind,
+            "device_count": len(self.devices),
+            "compile_time_s": t_compile,  # its own compilation (in parallel with others)
+            "compile_wait_s": t1 - t0,  # what the sweep waited for it
+            "run_time_s": t2 - t1,
+            "episodes_per_s": n_eps / (t2 - t1),
+            "n_runs_total": lay.batch,
+            "numerics": runner.numerics(static),  # solver versions (methods.*.numerics)
+            "switches": self.manifest["switches"],
+            "hash_scheme": 2,
+            "config_hash": digest,
+        }
+        # The file carries its own manifest entry: a kill between the two writes
+        # loses nothing (resume takes the entry back from the file).
+        arrays["manifest_entry"] = np.array(json.dumps(entry))
+        if self.writer:
+            results.save_npz(path, **arrays)
+        self.manifest["configurations"][name] = entry
+        if self.writer:
+            results.save_json(self.out / "manifest.json", self.manifest)
+        return n_eps / (t2 - t1)
+
+    def write_folder(self, progress: bool) -> None:
+        """The test grid, the benchmark's figure data, the manifest and the summary."""
+        out, env = self.out, self.env
         results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
         if env.figure_data is not None:
             for stem, arrays in env.figure_data().items():
                 results.save_npz(out / f"{stem}.npz", **arrays)
-        results.save_json(manifest_path, manifest)
+        results.save_json(out / "manifest.json", self.manifest)
         manifest, runs = results.load_runs(out)
         rows = results.summarise(manifest, runs)
         results.save_csv(out / "summary.csv", rows)
         if progress:
             print_summary(manifest, rows)
-        return out
 
-    return finish
+
+def jax_concat(outs: list):
+    """The chunks' (policy, metrics) trees joined along the run axis."""
+    import jax
+
+    return jax.tree.map(lambda *x: np.concatenate(x), *outs)
 
 
 def print_summary(manifest: dict, rows: list[dict]) -> None:
@@ -538,6 +708,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     parser.add_argument(
+        "--pubsve-impl",
+        choices=("xla", "pallas"),
+        help="PUBSVE's SOR implementation (default: the Pallas kernel on GPUs, the XLA "
+        "loop elsewhere); recorded in the manifest and the configuration hash",
+    )
+    parser.add_argument(
         "--distributed",
         action="store_true",
         help="initialise jax.distributed: shard the runs over the devices of several "
@@ -558,6 +734,8 @@ def main(argv: list[str] | None = None) -> int:
     except config.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.pubsve_impl:
+        exp = exp.with_algorithm(pubsve_impl=args.pubsve_impl)
     out = Path(args.out) if args.out else Path("results") / exp.name
     if args.distributed:
         import jax

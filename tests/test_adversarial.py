@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import Learner, config, creps, envs, pubsve, results, runner, svr
+from jcps import Learner, config, creps, envs, kernels, pubsve, results, schema, svr
 from jcps.features import FeatureSpec
 
 CATAPULT = envs.make("catapult")
@@ -142,7 +142,7 @@ def test_pubsve_and_svr_are_finite_for_degenerate_rewards(dtype):
     model, info = fit(*args)
     v = jax.vmap(pubsve.predict)(model, args[0])
     assert np.all(np.isfinite(np.asarray(v))) and np.all(np.isfinite(np.asarray(info.violation)))
-    landmarks = svr.grid_landmarks(16, 1, dtype)
+    landmarks = kernels.box_grid(16, 1, dtype)
     fit_svr = jax.jit(
         jax.vmap(lambda s, r, m: svr.fit(s, r, m, 3.0, n_iter=20, landmarks=landmarks))
     )
@@ -204,7 +204,7 @@ def test_learner_rejects_an_empty_box_and_bad_rewards():
 
 def test_acreps_on_five_context_dims_is_refused_before_any_memory_is_taken():
     with pytest.raises(ValueError, match="svr_landmarks"):
-        runner.Static(FeatureSpec("affine", 5), n_updates=2, update_every=10, method="acreps")
+        schema.make_static(FeatureSpec("affine", 5), n_updates=2, update_every=10, method="acreps")
 
 
 BASE = """

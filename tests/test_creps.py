@@ -1,11 +1,11 @@
-"""C-REPS dual against SciPy's L-BFGS-B (benchmarks.reference), and its invariants."""
+"""C-REPS dual against SciPy's L-BFGS-B (tests/oracles.py), and its invariants."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracles as reference
 import pytest
 
-from benchmarks import reference
 from jcps import creps
 
 

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from jcps import Learner, envs, runner
+from jcps import Learner, envs, runner, schema
 from jcps.features import FeatureSpec
 
 ENV = envs.make("catapult")
@@ -57,7 +57,7 @@ def drive(learner, n_updates):
     "method,selection", [("creps", "uniform"), ("acreps", "uniform"), ("creps", "active")]
 )
 def test_ask_tell_equals_the_batched_runner(method, selection):
-    static = runner.Static(
+    static = schema.make_static(
         FeatureSpec("nystroem", 1, n_components=10, gamma=10.0),
         n_updates=U,
         update_every=UE,
@@ -65,13 +65,17 @@ def test_ask_tell_equals_the_batched_runner(method, selection):
         context_selection=selection,
         **ALGO,
     )
-    state, m = jax.jit(runner.make_run(static, ENV))(runner.Hyper(**HYPER), jax.random.key(3))
+    state, m = jax.jit(runner.make_run(static, ENV))(schema.make_hyper(**HYPER), jax.random.key(3))
     learner = make_learner(method, selection)
     metrics = drive(learner, U)
-    np.testing.assert_allclose([x["eta"] for x in metrics], np.asarray(m.eta), rtol=1e-9)
-    np.testing.assert_allclose([x["kl"] for x in metrics], np.asarray(m.kl), rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(learner.policy.W, np.asarray(state.policy.W), rtol=1e-9)
-    np.testing.assert_allclose(learner.policy.Sigma, np.asarray(state.policy.Sigma), rtol=1e-9)
+    np.testing.assert_allclose([x["eta"] for x in metrics], np.asarray(m.method.eta), rtol=1e-9)
+    np.testing.assert_allclose(
+        [x["kl"] for x in metrics], np.asarray(m.method.kl), rtol=1e-7, atol=1e-9
+    )
+    np.testing.assert_allclose(learner.policy.W, np.asarray(state.method.policy.W), rtol=1e-9)
+    np.testing.assert_allclose(
+        learner.policy.Sigma, np.asarray(state.method.policy.Sigma), rtol=1e-9
+    )
     assert learner.n_updates_done == U and learner.episodes_done == U * UE
 
 

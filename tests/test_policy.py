@@ -3,9 +3,9 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracles as reference
 import pytest
 
-from benchmarks import reference
 from jcps import policy
 
 

@@ -165,20 +165,19 @@ def test_unknown_impl_is_refused():
         pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, impl="cuda")
 
 
-def test_impl_override_from_the_environment(monkeypatch):
-    """JCPS_PUBSVE_IMPL picks the implementation behind "auto" (the GPU fallback)."""
+def test_impl_is_explicit_and_auto_follows_the_backend(monkeypatch):
+    """impl="pallas" runs the kernel, "xla" the loop; "auto" picks by the backend only
+    (no environment variable changes the numerics behind a run's back)."""
     import jcps.sor_pallas
 
     calls = []
     real = jcps.sor_pallas.sor
     monkeypatch.setattr(jcps.sor_pallas, "sor", lambda *a, **k: calls.append(1) or real(*a, **k))
     s, r = jnp.linspace(0, 1, 6)[:, None], jnp.arange(6.0)
-    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "pallas")
+    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5, impl="pallas")
+    assert calls == [1]
+    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5, impl="xla")
+    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "pallas")  # ignored
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
     assert calls == [1]
-    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "xla")
-    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
-    assert calls == [1]
-    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "cuda")
-    with pytest.raises(ValueError, match="JCPS_PUBSVE_IMPL"):
-        pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
+    assert pubsve.default_impl("gpu") == "pallas" and pubsve.default_impl("cpu") == "xla"

@@ -4,9 +4,9 @@ import cma.bbobbenchmarks as bbob
 import jax
 import jax.numpy as jnp
 import numpy as np
+import oracles as reference
 import pytest
 
-from benchmarks import reference
 from jcps.envs import rastrigin
 
 

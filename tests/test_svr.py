@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 from sklearn.svm import SVR
 
-from jcps import acreps, svr
+from jcps import acreps, kernels, svr
 from jcps.kernels import rbf
 
 
@@ -29,7 +29,7 @@ def test_matches_sklearn(n, M, gamma, n_landmarks):
     ref = SVR(kernel="rbf", gamma=gamma, C=1.0, epsilon=0.1, tol=1e-6).fit(s, z)
     test = rng.uniform(size=(200, M))
     expected = ref.predict(test) * y.std() + y.mean()
-    landmarks = svr.grid_landmarks(n_landmarks, M) if n_landmarks else None
+    landmarks = kernels.box_grid(n_landmarks, M) if n_landmarks else None
     # The runner's default (ADMM, 50 steps) with landmarks; FISTA needs thousands.
     n_iter = 50 if n_landmarks else 2000
     model, info = jax.jit(svr.fit, static_argnames="n_iter")(
@@ -49,7 +49,7 @@ def test_admm_dual_is_feasible_and_consistent():
     y = np.cos(4 * s[:, 0]) * s[:, 1] + 0.2 * rng.normal(size=800)
     mask = jnp.asarray(rng.uniform(size=800) < 0.8)
     model, info = svr.fit(
-        jnp.asarray(s), jnp.asarray(y), mask, 5.0, n_iter=400, landmarks=svr.grid_landmarks(64, 2)
+        jnp.asarray(s), jnp.asarray(y), mask, 5.0, n_iter=400, landmarks=kernels.box_grid(64, 2)
     )
     beta = np.asarray(model.beta)
     assert np.all(np.abs(beta) <= 1.0 + 1e-6) and np.all(beta[~np.asarray(mask)] == 0)
@@ -66,7 +66,7 @@ def test_admm_dual_is_feasible_and_consistent():
 @pytest.mark.parametrize("n_landmarks", [0, 16])
 def test_degenerate_targets_are_finite(n_landmarks):
     s = jnp.linspace(0, 1, 30)[:, None]
-    lm = svr.grid_landmarks(n_landmarks, 1) if n_landmarks else None
+    lm = kernels.box_grid(n_landmarks, 1) if n_landmarks else None
     for y in (jnp.full(30, 5.0), jnp.full(30, -1e6), jnp.zeros(30)):
         model, _ = svr.fit(s, y, jnp.ones(30, bool), 3.0, n_iter=50, landmarks=lm)
         np.testing.assert_allclose(np.asarray(svr.predict(model, s)), np.asarray(y), atol=1e-6)

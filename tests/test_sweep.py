@@ -57,16 +57,34 @@ def test_profile_and_overrides(tiny):
 
 
 def test_a_solver_change_invalidates_only_the_configurations_that_use_it(monkeypatch):
-    from jcps import runner
+    from jcps import creps, svr
 
     exp = config.load(config.Path(__file__).parent.parent / "experiments" / "arm.toml")
     before = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
-    monkeypatch.setitem(runner.NUMERICS, "svr", runner.NUMERICS["svr"] + 1)
+    monkeypatch.setattr(svr, "VERSION", svr.VERSION + 1)
     after = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
     assert before["creps"] == after["creps"] and before["acreps"] != after["acreps"]
-    monkeypatch.setitem(runner.NUMERICS, "creps", runner.NUMERICS["creps"] + 1)
+    monkeypatch.setattr(creps, "VERSION", creps.VERSION + 1)
     again = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
     assert all(again[m] != after[m] for m in again)  # every method solves the dual
+
+
+def test_hashes_of_the_stored_results_are_stable():
+    """The scheme-1 hash (before the switches) of a stored paper configuration is what
+    its file says: the runner's redesign changed no hashed value."""
+    root = config.Path(__file__).parent.parent
+    exp = config.load(root / "experiments" / "catapult.toml", profile="paper")
+    stored = results.load_npz(root / "results" / "paper" / "catapult" / "creps__ue200.npz")
+    assert str(stored["config_hash"]) == sweep._config_hash(exp, "creps", 200, 1, None)
+    entry = {"device": "cpu"}
+    digest = str(stored["config_hash"])
+    assert sweep.hash_status(exp, "creps", 200, digest, 1, "cpu", entry) == "scheme 1"
+    # Where the switches resolve otherwise (a GPU runs PUBSVE's Pallas kernel), no.
+    exp_a = config.load(root / "experiments" / "catapult.toml", profile="paper")
+    stored_a = results.load_npz(root / "results" / "paper" / "catapult" / "acreps__ue200.npz")
+    digest_a = str(stored_a["config_hash"])
+    assert sweep.hash_status(exp_a, "acreps", 200, digest_a, 1, "cpu", entry) == "scheme 1"
+    assert sweep.hash_status(exp_a, "acreps", 200, digest_a, 1, "gpu", entry) is None
 
 
 @pytest.mark.parametrize(
@@ -147,6 +165,32 @@ def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
     made = figures.draw_all(tmp_path / "res", tmp_path / "figs")
     names = {p.name for p in made}
     assert {"fig2a_rastrigin_landscape.png", "fig2b_rastrigin_learning_curves.pdf"} <= names
+
+
+def test_scheme_1_files_resume_and_verify(tiny, tmp_path):
+    """A file whose hash predates the hashed switches (scheme 1) is kept by --resume
+    and verified where the switches resolve as they did, and recomputed otherwise."""
+    exp = config.load(tiny)
+    out = tmp_path / "res"
+    sweep.run_experiment(exp, out, progress=False)
+    path = out / "creps__ue50.npz"
+    arrays = dict(results.load_npz(path))
+    legacy = sweep._config_hash(exp, "creps", 50, 1, None)
+    assert legacy != str(arrays["config_hash"])
+    arrays["config_hash"] = np.array(legacy)
+    results.save_npz(path, **arrays)
+    stamp = path.stat().st_mtime_ns
+    sweep.run_experiment(exp, out, resume=True, progress=False)
+    assert path.stat().st_mtime_ns == stamp  # kept
+    assert sweep.verify_numerics(exp, out) == {"creps__ue50.npz": True, "creps__ue100.npz": True}
+    manifest = results.load_json(out / "manifest.json")
+    assert manifest["configurations"]["creps__ue50.npz"]["hash_scheme"] == 1
+    assert manifest["switches"] == {"pubsve_impl": "xla"}
+    # Another PUBSVE implementation is another configuration: recomputed.
+    sweep.run_experiment(exp.with_algorithm(pubsve_impl="pallas"), out, resume=True, progress=False)
+    assert path.stat().st_mtime_ns != stamp
+    entry = results.load_json(out / "manifest.json")["configurations"]["creps__ue50.npz"]
+    assert entry["switches"] == {"pubsve_impl": "pallas"} and entry["hash_scheme"] == 2
 
 
 def test_chunked_sweep_equals_one_call(tiny, tmp_path):

@@ -223,16 +223,16 @@ def make_reward(simulator: str = "mjx"):
     release = release_state if simulator == "mjx" else release_state_host
 
     def reward(s, w_flat):
-        ok = jnp.all(jnp.isfinite(w_flat))
-        w = jnp.where(ok, jnp.clip(w_flat, -WEIGHT_LIMIT, WEIGHT_LIMIT), 0.0)
-        pos, vel = release(w)
-        r = -jnp.linalg.norm(landing_point(pos, vel) - s)
-        return jnp.where(ok & jnp.isfinite(r), r, PENALTY)
+        # Full float32 products: a GPU's default TF32 would change the rollout (and
+        # the tests compare MJX with the C simulator at float32 tolerance).
+        with jax.default_matmul_precision("highest"):
+            ok = jnp.all(jnp.isfinite(w_flat))
+            w = jnp.where(ok, jnp.clip(w_flat, -WEIGHT_LIMIT, WEIGHT_LIMIT), 0.0)
+            pos, vel = release(w)
+            r = -jnp.linalg.norm(landing_point(pos, vel) - s)
+            return jnp.where(ok & jnp.isfinite(r), r, PENALTY)
 
     return reward
-
-
-reward = make_reward("mjx")
 
 
 def release_state_c(model, w_flat, n_control_steps: int = RELEASE_STEP):
@@ -340,6 +340,19 @@ def test_contexts(n: int = TEST_GRID) -> np.ndarray:
     return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
 
+def dims(test_grid: int = TEST_GRID, simulator: str = "auto") -> tuple[int, int]:
+    """(context, action) dimensions, without loading the model."""
+    return len(CONTEXT_LOW), DMP.n_weights
+
+
+def switches(backend: str, test_grid: int = TEST_GRID, simulator: str = "auto") -> dict:
+    """The numerical switches that ``make``'s arguments leave to the backend, resolved:
+    ``simulator="auto"`` is MJX unless the backend is a CPU (sweeps record it)."""
+    if simulator == "auto":
+        simulator = "c" if backend == "cpu" else "mjx"
+    return {"simulator": simulator}
+
+
 def make(test_grid: int = TEST_GRID, simulator: str = "auto") -> Env:
     """The throwing benchmark; the test error is the mean landing distance (V(s) = 0).
 
@@ -350,8 +363,7 @@ def make(test_grid: int = TEST_GRID, simulator: str = "auto") -> Env:
         raise ValueError(f"arm: test_grid must be at least 2, got {test_grid}")
     if simulator not in SIMULATORS:
         raise ValueError(f"arm: simulator must be one of {SIMULATORS}, got {simulator!r}")
-    if simulator == "auto":
-        simulator = "c" if jax.default_backend() == "cpu" else "mjx"
+    simulator = switches(jax.default_backend(), simulator=simulator)["simulator"]
     s_test = test_contexts(test_grid)
     n = DMP.n_weights
     return Env(

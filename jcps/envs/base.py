@@ -59,21 +59,26 @@ class Env:
 
     def check_contexts(self, s) -> np.ndarray:
         """Eager validation of user-given raw contexts: shape and box."""
-        s = np.asarray(s, dtype=float)
-        if s.ndim == 1:
-            s = s[None, :]
-        if s.ndim != 2 or s.shape[1] != self.n_context_dims:
-            raise ValueError(
-                f"{self.name}: contexts must have {self.n_context_dims} dimension(s), "
-                f"got an array of shape {np.shape(s)}"
-            )
-        if not np.all(np.isfinite(s)):
-            raise ValueError(f"{self.name}: non-finite context {s[~np.isfinite(s)][0]}")
-        bad = (s < self.context_low) | (s > self.context_high)
-        if np.any(bad):
-            i = np.argwhere(bad)[0]
-            raise ValueError(
-                f"{self.name}: context value {s[tuple(i)]} lies outside the box "
-                f"[{self.context_low[i[1]]}, {self.context_high[i[1]]}]"
-            )
-        return s
+        return check_contexts(self.name, self.context_low, self.context_high, s)
+
+
+def check_contexts(name: str, low: np.ndarray, high: np.ndarray, s) -> np.ndarray:
+    """Raw contexts [B, M] (or one [M]) checked against the box [low, high]: shape,
+    finiteness and range, with an error that names the value."""
+    s = np.asarray(s, dtype=float)
+    if s.ndim == 1:
+        s = s[None, :]
+    if s.ndim != 2 or s.shape[1] != low.shape[0]:
+        raise ValueError(
+            f"{name}: contexts must have {low.shape[0]} dimension(s), "
+            f"got an array of shape {np.shape(s)}"
+        )
+    if not np.all(np.isfinite(s)):
+        raise ValueError(f"{name}: non-finite context {s[~np.isfinite(s)][0]}")
+    bad = (s < low) | (s > high)
+    if np.any(bad):
+        i = np.argwhere(bad)[0]
+        raise ValueError(
+            f"{name}: context value {s[tuple(i)]} lies outside the box [{low[i[1]]}, {high[i[1]]}]"
+        )
+    return s

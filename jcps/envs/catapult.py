@@ -172,6 +172,11 @@ def figure_data() -> dict[str, dict[str, np.ndarray]]:
     }
 
 
+def dims(n_test: int = 51, velocity_penalty: float = VELOCITY_PENALTY) -> tuple[int, int]:
+    """(context, action) dimensions: the target distance; the angle and the speed."""
+    return 1, 2
+
+
 def make(n_test: int = 51, velocity_penalty: float = VELOCITY_PENALTY) -> Env:
     """The catapult as an ``Env`` (51 evenly spaced test contexts); ``velocity_penalty``
     is the weight of v in the reward (the test error's V(s) uses the same one)."""

@@ -106,6 +106,13 @@ def make_params(seed: int, n_context_dims: int = 1, n_action_dims: int = 1) -> R
     return RastriginParams(W, V, b)
 
 
+def dims(
+    seed: int = 0, n_context_dims: int = 1, n_action_dims: int = 1, n_test: int | None = None
+) -> tuple[int, int]:
+    """(context, action) dimensions, as given."""
+    return n_context_dims, n_action_dims
+
+
 def make(
     seed: int = 0, n_context_dims: int = 1, n_action_dims: int = 1, n_test: int | None = None
 ) -> Env:
@@ -116,7 +123,8 @@ def make(
     params = make_params(seed, n_context_dims, n_action_dims)
 
     def reward_fn(s, a):  # the parameters follow the caller's dtype
-        return reward(RastriginParams(*(jnp.asarray(x, s.dtype) for x in params)), s, a)
+        with jax.default_matmul_precision("highest"):  # the rotations, not in TF32
+            return reward(RastriginParams(*(jnp.asarray(x, s.dtype) for x in params)), s, a)
 
     M = n_context_dims
     n_test = n_test or (51 if M == 1 else 11)

@@ -1,0 +1,109 @@
+"""C-REPS (Kupcsik et al. 2013; paper §3.1; SPEC §2) as a method: train on the last
+N_upd samples (a sliding window over the history), solve the dual, refit the
+linear-Gaussian policy by weighted maximum likelihood (SPEC §1).
+
+``reps_update`` is the step that every REPS variant shares once its training set is
+chosen: aC-REPS calls it with its own training set.
+
+Example:
+    >>> import jax, jax.numpy as jnp
+    >>> from jcps import episodes, schema
+    >>> from jcps.features import FeatureSpec
+    >>> static = schema.make_static(FeatureSpec("affine", 1), n_updates=1, update_every=30)
+    >>> task = episodes.Task(*(jnp.array(v) for v in ([0.0], [1.0], [-5.0], [5.0], [1.0])))
+    >>> state = init(static, schema.Hyper(), task)
+    >>> u = jax.random.uniform(jax.random.key(0), (30, 1))
+    >>> theta = state.policy.W[:, 0] + jax.random.normal(jax.random.key(1), (30, 1))
+    >>> h = episodes.empty_history(30, 1, 1, jnp.result_type(float))
+    >>> h = episodes.append(h, u, theta, -theta[:, 0] ** 2)
+    >>> batch = episodes.Batch(h, None, None, None)
+    >>> state, info = update(static, schema.Hyper(), state, batch, None)
+    >>> bool(abs(info.kl - 1.0) < 1e-2)
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from jcps import creps, features, policy
+from jcps.episodes import Batch, Task
+from jcps.schema import Hyper, Static
+
+LABEL = "C-REPS"
+
+
+class State(NamedTuple):
+    policy: policy.PolicyState
+
+
+class Info(NamedTuple):
+    eta: Float[Array, ""]  # the dual's temperature
+    kl: Float[Array, ""]  # the update's sample KL (≈ ε)
+    dual_residual: Float[Array, ""]
+    dual_iters: Float[Array, ""]
+    update_failed: Bool[Array, ""]  # non-finite fit: the old policy was kept
+    ess: Float[Array, ""]  # effective sample size 1/Σd² of the weights
+    trace_sigma: Float[Array, ""]  # trace of the policy's Σ after the update
+
+
+def needs_upper(static: Static) -> bool:
+    return False
+
+
+def numerics(static: Static) -> dict:
+    return {"creps": creps.VERSION}
+
+
+def init(static: Static, hyper: Hyper, task: Task) -> State:
+    """W = 0 but the constant feature's column = the initial mean; Σ = σ0² I."""
+    return State(policy.init(task.initial_mean, static.features.n_features, hyper.policy.sigma0))
+
+
+def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tuple[State, Info]:
+    """The last N_upd samples as the training set (SPEC §2), then ``reps_update``."""
+    h, n_upd = batch.history, static.n_samples_per_update
+    start = jnp.maximum(h.n - n_upd, 0)
+    idx = start + jnp.arange(n_upd, dtype=jnp.int32)
+    pol, info = reps_update(static, hyper, state.policy, batch, idx, idx < h.n)
+    return State(pol), info
+
+
+def reps_update(
+    static: Static,
+    hyper: Hyper,
+    old: policy.PolicyState,
+    batch: Batch,
+    idx: Int[Array, " n"],
+    mask: Bool[Array, " n"],
+) -> tuple[policy.PolicyState, Info]:
+    """Solve the dual on history rows ``idx`` (where ``mask``) and refit the policy.
+
+    Non-finite rewards leave the training set; a non-finite fit keeps ``old``.
+    """
+    h = batch.history
+    s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
+    mask = mask & jnp.isfinite(r_t)
+    r_t = jnp.where(mask, r_t, 0.0)
+    phi_t = jax.vmap(lambda s: features.apply(static.features, batch.feature_params, s))(s_t)
+    c = hyper.creps
+    sol, info = creps.solve_dual(r_t, phi_t, mask, c.epsilon, c.eta_min, static.creps.dual_iters)
+    p = hyper.policy
+    fitted = policy.fit(
+        phi_t, theta_t, sol.d, old, p.ridge, static.policy.covariance_mean, p.ridge_constant
+    )
+    ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(jnp.isfinite(jnp.linalg.cholesky(fitted.Sigma)))
+    new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, old)
+    return new, Info(
+        eta=sol.eta,
+        kl=info.kl,
+        dual_residual=info.residual,
+        dual_iters=info.n_iter,
+        update_failed=~ok,
+        ess=1.0 / jnp.sum(sol.d**2),
+        trace_sigma=jnp.trace(new.Sigma),
+    )

@@ -1,0 +1,31 @@
+"""Context selection: which contexts a run practises. One module each, one registry.
+
+Two shapes, told apart by the module's ``BATCHED``:
+
+- batched (``uniform``): ``contexts(static, key, dtype) -> u [update_every, M]``, a
+  whole batch of normalised contexts at once (the runner then evaluates the batch
+  and the test grid in one vectorised call of the reward);
+- sequential (``active``, ``round_robin``): episode by episode,
+  ``init(static, dtype) -> State``, ``choose(static, hyper, state) -> (arm, u)``,
+  ``observe(static, hyper, state, arm, u, r, upper) -> (State, ρ)`` and
+  ``info(static, arms, rhos) -> Info`` (per-update diagnostics).
+
+Every module has ``needs_upper(static)``: whether it reads PUBSVE's V̂ (``upper``).
+A new selection is one module plus one line here (imported when asked for).
+"""
+
+import importlib
+
+REGISTRY = {  # name: (module, label in figures and tables)
+    "uniform": ("jcps.selection.uniform", "uniform contexts"),
+    "active": ("jcps.selection.ducb", "active context selection"),
+    "round_robin": ("jcps.selection.round_robin", "round robin"),
+}
+NAMES = tuple(REGISTRY)
+
+
+def get(name: str):
+    """The selection's module."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown context selection {name!r}; choose one of {NAMES}")
+    return importlib.import_module(REGISTRY[name][0])

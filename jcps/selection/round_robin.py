@@ -1,0 +1,19 @@
+"""Round robin over the K training contexts: the baseline of active selection. It
+records ρ like the bandit (for the diagnostics) but never reads it."""
+
+from __future__ import annotations
+
+from jcps.schema import Static
+from jcps.selection import ducb
+from jcps.selection.ducb import BATCHED, Info, info, init, observe
+
+__all__ = ["BATCHED", "Info", "choose", "info", "init", "needs_upper", "observe"]
+
+
+def needs_upper(static: Static) -> bool:
+    return False
+
+
+def choose(static, hyper, state):
+    """Arm t mod K."""
+    return ducb.choose(static, hyper, state, strategy="round_robin")
