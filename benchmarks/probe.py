@@ -3,8 +3,9 @@
 ``python -m benchmarks.probe`` fits the same 64 problems (264 samples, 50 sweeps, as
 in an aC-REPS update) both ways and compares the fitted V̂ on 100 test contexts each:
 it exits 0 if they agree to 1e-3 of the rewards' range, 1 otherwise (or if the kernel
-fails to compile); ``benchmarks/device.sh`` then sets ``JCPS_PUBSVE_IMPL=xla`` so that
-a paper-scale run falls back to the loop instead of failing.
+fails to compile); ``benchmarks/device.sh`` then passes ``--pubsve-impl xla`` to the
+later sweeps, so that a paper-scale run falls back to the loop instead of failing (and
+the manifests and hashes say so).
 
 V̂, not λ, is compared: on 264 points in 2-D the kernel matrix is so ill-conditioned
 that float32 λ drift along near-null directions. Run to 2000 sweeps, λ of the two

@@ -150,7 +150,7 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
 
         return fit
 
-    # Named, not "auto": JCPS_PUBSVE_IMPL must not change what a row measures. On a GPU
+    # Named, not "auto": a row measures one implementation. On a GPU
     # "pubsve" is the Pallas kernel and "pubsve_xla" the loop; elsewhere only the loop.
     gpu = jax.default_backend() == "gpu"
     pubsve_args = (carried, s[:, cap : cap + k], y[:, cap : cap + k])

@@ -72,9 +72,9 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
     hyper = schema.make_hyper(epsilon=1.0, ridge=1e-10)
 
     def one_update(state, key_update):
-        u, theta, key_select = runner.sample_batch(static, task, hyper, state, key_update)
+        u, theta, key_select = runner.sample_batch(static, task, state, key_update)
         r = jax.vmap(env.reward_fn)(episodes.raw(task, u), theta)
-        state, stats = runner.learn(static, hyper, state, u, theta, r, None, key_select)
+        state, stats = runner.learn(static, task, hyper, state, u, theta, r, None, key_select)
         return state, stats["mean_reward"]
 
     init = jax.jit(jax.vmap(lambda k: runner.init(static, task, hyper, k)))

@@ -7,8 +7,10 @@ Sections:
     [experiment]  name, env, methods, n_runs, n_episodes, chosen_at, seed, dtype
     [env]         keyword arguments of the benchmark (``jcps.envs.make``)
     [features]    name, n_components, gamma
-    [algorithm]   n_samples_per_update, covariance_mean, dual_iters
-    [hyper]       defaults of the traced hyperparameters (``jcps.schema``)
+    [algorithm]   the static settings' flat names (``schema.FLAT_SETTINGS``:
+                  n_samples_per_update, covariance_mean, dual_iters, pubsve_*, svr_*,
+                  n_training_contexts, intrinsic_reward)
+    [hyper]       defaults of the traced hyperparameters (``schema.FLAT_HYPER``)
     [grid]        update_every = [...] (static: one compilation each) and lists of
                   traced hyperparameters (vmapped; their Cartesian product)
     [profile.X]   overrides of [experiment] keys for ``--profile X``, with optional
@@ -300,7 +302,7 @@ def _method_names(listed: list) -> tuple[str, ...]:
     for m in names:
         if not isinstance(m, str):
             raise ConfigError(f"[experiment] methods: {m!r} is not a method name (a string)")
-        if len(set(names)) != len(names):
+        if names.count(m) > 1:
             raise ConfigError(f"[experiment] methods: {m!r} is listed twice in {list(names)}")
         method, plus, chosen = m.partition("+")
         if plus and not chosen:

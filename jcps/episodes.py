@@ -86,3 +86,4 @@ class Batch(NamedTuple):
     feature_params: Any  # the feature map's parameters (features.init)
     upper: Any  # PUBSVE's V̂ on the history (where ``static.needs_upper``), else None
     kernel_width: Any  # γ of that fit, shared with the SVR, else None
+    task: Task  # the boxes (to map the history's normalised contexts back to raw ones)

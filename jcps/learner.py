@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import episodes, features, policy, results, runner, schema
+from jcps import episodes, features, policy, results, runner, schema, selection
 from jcps.envs.base import check_contexts
 from jcps.features import FeatureSpec
 
@@ -174,6 +174,7 @@ class Learner:
             feature_options=feature_options,
         )
         self.static, self.hyper = static, hyper
+        self._batched = selection.get(context_selection).BATCHED  # uniform: a batch at once
         self._box = (c_lo, c_hi)
         dtype = jnp.result_type(float)
         self._task = episodes.Task(
@@ -182,7 +183,7 @@ class Learner:
         self._sample_batch = jax.jit(partial(runner.sample_batch, static, self._task))
         self._choose = jax.jit(partial(runner.choose, static, self._task))
         self._observe = jax.jit(partial(runner.observe, static))
-        self._learn = jax.jit(partial(runner.learn, static))
+        self._learn = jax.jit(partial(runner.learn, static, self._task))
         self._sample_at = jax.jit(self._sample_for_context)
         state, keys = jax.jit(partial(runner.init, static, self._task))(hyper, jax.random.key(seed))
         self._state = state
@@ -212,13 +213,13 @@ class Learner:
             _arms=np.zeros(ue, np.int32),
             _asked=0,
             _told=0,
-            _bandit=state.selection,
+            _selection=state.selection,
             _drawn=None,
         )
         if i < self.static.n_updates:
             key = self._update_keys[i]
-            if self.static.context_selection == "uniform":
-                u, theta, new["_key_select"] = self._sample_batch(self.hyper, state, key)
+            if self._batched:
+                u, theta, new["_key_select"] = self._sample_batch(state, key)
                 new["_drawn"] = (np.asarray(u), np.asarray(theta))
             else:
                 key_episodes, new["_key_select"] = jax.random.split(key)
@@ -268,7 +269,7 @@ class Learner:
                 f"{self._asked - self._told} episodes await tell(); the update after "
                 f"{self.static.update_every} episodes needs their rewards first"
             )
-        if self.static.context_selection != "uniform":
+        if not self._batched:
             if context is not None:
                 raise ValueError(
                     f"context_selection={self.static.context_selection!r} chooses the "
@@ -277,7 +278,7 @@ class Learner:
             if self._asked > self._told:
                 raise ValueError("the bandit needs the last episode's reward: tell() first")
             arm, u, theta = self._choose(
-                self.hyper, self._state, self._bandit, self._episode_keys[j]
+                self.hyper, self._state, self._selection, self._episode_keys[j]
             )
             self._arms[j] = int(arm)
             u, theta = np.asarray(u), np.asarray(theta)
@@ -313,8 +314,8 @@ class Learner:
                 )
         # A transaction: everything is computed first and assigned at the end, so an
         # exception (Ctrl-C, out of memory) in the update leaves the learner as it was.
-        bandit = self._bandit
-        if self.static.context_selection != "uniform":
+        bandit = self._selection
+        if not self._batched:
             bandit, _ = self._observe(
                 self.hyper,
                 self._state,
@@ -326,7 +327,7 @@ class Learner:
         r_batch = self._r.copy()
         r_batch[j] = r
         if j + 1 < self.static.update_every:
-            self.__dict__.update(_r=r_batch, _told=j + 1, _bandit=bandit)
+            self.__dict__.update(_r=r_batch, _told=j + 1, _selection=bandit)
             return None
         state, metrics = self._learn(
             self.hyper,
@@ -337,7 +338,9 @@ class Learner:
             bandit,
             self._key_select,
         )
-        metrics = {k: np.asarray(v).item() for k, v in _flat(metrics).items()}  # waits for it
+        metrics = {
+            k: np.asarray(v).item() for k, v in runner.flat_metrics(metrics).items()
+        }  # waits for it
         jax.block_until_ready(state)
         nxt = self._next_batch(state, self._i + 1)
         self.__dict__.update(_state=state, _i=self._i + 1, **nxt)
@@ -348,11 +351,11 @@ class Learner:
         leaves = jax.tree.leaves(self._state)
         out = {f"state_{i}": np.asarray(x) for i, x in enumerate(leaves)}
         out["update_keys"] = np.asarray(jax.random.key_data(self._update_keys))
-        if self.static.context_selection == "uniform" and self._drawn is not None:
+        if self._batched and self._drawn is not None:
             out["drawn_u"], out["drawn_theta"] = self._drawn
-        if self.static.context_selection != "uniform":
-            for i, x in enumerate(jax.tree.leaves(self._bandit)):
-                out[f"bandit_{i}"] = np.asarray(x)
+        if not self._batched:
+            for i, x in enumerate(jax.tree.leaves(self._selection)):
+                out[f"selection_{i}"] = np.asarray(x)
         out |= dict(u=self._u, theta=self._theta, r=self._r, arms=self._arms)
         return out
 
@@ -413,26 +416,17 @@ class Learner:
         self._update_keys = jax.random.wrap_key_data(jnp.asarray(arrays["update_keys"]))
         self._i = meta["i"]
         self._new_batch()  # the batch's keys; then the saved episodes of the batch
-        if self.static.context_selection == "uniform" and "drawn_u" in arrays:
+        if self._batched and "drawn_u" in arrays:
             self._drawn = (arrays["drawn_u"], arrays["drawn_theta"])
-        if self.static.context_selection != "uniform":
-            b_leaves, b_def = jax.tree.flatten(self._bandit)
-            self._bandit = jax.tree.unflatten(
-                b_def, [jnp.asarray(arrays[f"bandit_{i}"]) for i in range(len(b_leaves))]
+        if not self._batched:
+            b_leaves, b_def = jax.tree.flatten(self._selection)
+            self._selection = jax.tree.unflatten(
+                b_def, [jnp.asarray(arrays[f"selection_{i}"]) for i in range(len(b_leaves))]
             )
         self._u, self._theta = arrays["u"].copy(), arrays["theta"].copy()
         self._r, self._arms = arrays["r"].copy(), arrays["arms"].copy()
         self._asked, self._told = meta["asked"], meta["told"]
         return self
-
-
-def _flat(stats: dict) -> dict:
-    """``runner.learn``'s records with the components' ``Info`` tuples inlined."""
-    out = {}
-    for name, value in stats.items():
-        if value is not None:
-            out |= value._asdict() if hasattr(value, "_asdict") else {name: value}
-    return out
 
 
 def _reward_value(reward, dtype) -> float:

@@ -1004,8 +1004,12 @@ def build(root: Path, studies: Path | None = None) -> dict:
         studies = root / "studies"
     claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root, studies)
     claims += fig4_claims(root) + fig5_claims(root, studies)
+    from jcps import report_outlook  # it builds on this module's statistics
+
+    claims += report_outlook.claims(root)
     sources = {}
-    for name in ("rastrigin", "catapult", "arm", "catapult_active"):
+    outlook = [f"{env}_cmaes" for env in report_outlook.ENVS]
+    for name in ("rastrigin", "catapult", "arm", "catapult_active", *outlook):
         if (root / name / "manifest.json").exists():
             sources[name] = results.provenance(results.load_json(root / name / "manifest.json"))
     if studies is not None:
@@ -1022,6 +1026,7 @@ def build(root: Path, studies: Path | None = None) -> dict:
     tables["fig5_studies"] = fig5_study_rows(root, studies)
     tables["catapult_ridge"] = ridge_study_rows(studies)
     tables["arm_sigma"] = arm_study_rows(studies)
+    tables["outlook"] = report_outlook.tables(root)
     return {"root": str(root), "claims": claims, "sources": sources, "tables": tables}
 
 
@@ -1081,7 +1086,10 @@ def _md_claims(rep: dict) -> list[str]:
 
 def _md_tables(t: dict) -> list[str]:
     """The evidence tables that the report has."""
-    return _md_wilcoxon(t) + _md_selection(t) + _md_fig5(t) + _md_studies(t)
+    from jcps import report_outlook
+
+    out = _md_wilcoxon(t) + _md_selection(t) + _md_fig5(t) + _md_studies(t)
+    return out + report_outlook.markdown(t.get("outlook", {}))
 
 
 def _md_wilcoxon(t: dict) -> list[str]:

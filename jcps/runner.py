@@ -58,17 +58,30 @@ class Metrics(NamedTuple):
     selection: Any  # the selection's ``Info`` per update (sequential ones), or None
 
 
-def flat_metrics(metrics: Metrics) -> dict[str, Any]:
-    """{name: array} with the components' records inlined (the results files' names)."""
+def flat_metrics(metrics: Metrics | dict) -> dict[str, Any]:
+    """{name: array} with the components' records inlined (the results files' names);
+    ``metrics`` may also be ``learn``'s dict of one update's records."""
     out = {}
-    for name, value in metrics._asdict().items():
+    items = metrics.items() if isinstance(metrics, dict) else metrics._asdict().items()
+    for name, value in items:
         if value is None:
             continue
-        out |= value._asdict() if hasattr(value, "_asdict") else {name: value}
+        part = value._asdict() if hasattr(value, "_asdict") else {name: value}
+        clash = set(part) & set(out)
+        if clash:
+            raise ValueError(f"metric name(s) {sorted(clash)} recorded twice: rename one")
+        out |= part
     return out
 
 
 def _dtype(static: Static):
+    """The run's float type; float64 needs 64-bit JAX (``jax.enable_x64``), without
+    which JAX would silently compute in float32."""
+    if static.dtype == "float64" and jnp.result_type(float) != jnp.float64:
+        raise ValueError(
+            "Static.dtype = 'float64' needs 64-bit JAX: run inside "
+            "`with jax.enable_x64(True):` (the sweep does), or set jax_enable_x64"
+        )
     return jnp.dtype(static.dtype) if static.dtype else jnp.result_type(float)
 
 
@@ -96,8 +109,9 @@ def _phi(static: Static, state: RunState, u):
     return features.apply(static.features, state.feature_params, u)
 
 
-def sample_batch(static: Static, task: Task, hyper: Hyper, state: RunState, key_update):
-    """Uniform contexts: the update's batch (u, θ) and the key of its training set."""
+def sample_batch(static: Static, task: Task, state: RunState, key_update):
+    """A batched selection (uniform contexts): the update's batch (u, θ) and the key
+    of its training set."""
     key_episodes, key_select = jax.random.split(key_update)
     key_contexts, key_theta = jax.random.split(key_episodes)
     sel = selection.get(static.context_selection)
@@ -126,14 +140,16 @@ def observe(static: Static, hyper: Hyper, state: RunState, sel_state, arm, u, r)
     return sel.observe(static, cast(static, hyper), sel_state, arm, u, r, state.upper)
 
 
-def learn(static: Static, hyper: Hyper, state: RunState, u, theta, r, sel_state, key_select):
+def learn(
+    static: Static, task: Task, hyper: Hyper, state: RunState, u, theta, r, sel_state, key_select
+):
     """Store the batch, refit V̂ where needed, update the policy (the method)."""
     hyper = cast(static, hyper)
     h = episodes.append(state.history, u, theta, r)
     up, width, up_info = state.upper, None, None
     if static.needs_upper:
         up, width, up_info = upper.fit(static, hyper.pubsve, state.upper, h)
-    batch = Batch(h, state.feature_params, up, width)
+    batch = Batch(h, state.feature_params, up, width, task)
     method_state, info = methods.get(static.method).update(
         static, hyper, state.method, batch, key_select
     )
@@ -179,7 +195,7 @@ def _step(static, task, env, hyper, state: RunState, key_update, apply):
     ue = static.update_every
     test_s, test_a, test_v = _test(static, task, env, state)
     if selection.get(static.context_selection).BATCHED:
-        u, theta, key_select = sample_batch(static, task, hyper, state, key_update)
+        u, theta, key_select = sample_batch(static, task, state, key_update)
         s_all = jnp.concatenate([episodes.raw(task, u), test_s])
         r_all = jax.vmap(env.reward_fn)(s_all, jnp.concatenate([theta, test_a]))
         r, errors = r_all[:ue], test_v - r_all[ue:]
@@ -190,7 +206,7 @@ def _step(static, task, env, hyper, state: RunState, key_update, apply):
             static, task, env, hyper, state, key_episodes
         )
         errors = test_v - jax.vmap(env.reward_fn)(test_s, test_a)
-    learned, stats = learn(static, hyper, state, u, theta, r, sel_state, key_select)
+    learned, stats = learn(static, task, hyper, state, u, theta, r, sel_state, key_select)
     state = jax.tree.map(lambda a, b: jnp.where(apply, a, b), learned, state)
     return state, stats | dict(selection=sel_info), errors
 

@@ -6,7 +6,7 @@ Two kinds of input (STYLE: Architecture):
   iteration budgets and numerical switches. Its component settings are groups:
   ``policy``, ``creps``, ``pubsve``, ``svr``, ``bandit``.
 - ``Hyper`` (NamedTuple of scalars, traced and vmappable): one sub-tuple per
-  component: ``policy`` (σ0, ridge), ``creps`` (ε, η_min), ``acreps`` (τ),
+  component: ``policy`` (σ0, ridge, ridge_constant), ``creps`` (ε, η_min), ``acreps`` (τ),
   ``pubsve`` (H, γ, ω), ``svr`` (C, ε), ``bandit`` (the D-UCB's γ, B, ξ).
 
 Experiment files name every field flat (``[algorithm] pubsve_capacity``,
@@ -29,7 +29,7 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -117,6 +117,9 @@ HYPER_RULES = {
     "ducb_B": (lambda v: v >= 0, ">= 0"),
     "ducb_xi": (lambda v: v >= 0, ">= 0"),
 }
+assert len(FLAT_HYPER) == sum(len(k._fields) for k, _ in HYPER_GROUPS.values()), (
+    "two traced values share a flat name: give one group a prefix"
+)
 assert set(HYPER_RULES) == set(FLAT_HYPER), "every traced value needs a range rule"
 
 
@@ -235,6 +238,9 @@ FLAT_SETTINGS = {
     for group, (kind, prefix) in SETTINGS_GROUPS.items()
     for f in fields(kind)
 }
+assert len(FLAT_SETTINGS) == sum(len(fields(k)) for k, _ in SETTINGS_GROUPS.values()), (
+    "two settings share a flat name: give one group a prefix"
+)
 _FLAT_TYPES = {"int": int, "float": float, "str": str}
 
 
@@ -293,11 +299,12 @@ class Static:
         if self.dtype not in (None, "float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         M = self.features.n_context_dims
-        if self.method == "acreps" and self.svr.landmarks == -1:
+        uses_svr = "svr" in methods.get(self.method).numerics(self)
+        if uses_svr and self.svr.landmarks == -1:
             n_landmarks = svr.default_landmarks(M)
             if n_landmarks > MAX_AUTO_LANDMARKS:
                 raise ValueError(
-                    f"aC-REPS on {M}-D contexts would use 8^{M} = {n_landmarks} SVR "
+                    f"{self.method} on {M}-D contexts would use 8^{M} = {n_landmarks} SVR "
                     f"landmarks (a {(n_landmarks + 1) ** 2 * 4 / 1e9:.1f} GB factor per "
                     f"run); set svr_landmarks <= {MAX_AUTO_LANDMARKS} explicitly"
                 )
@@ -355,12 +362,3 @@ def make_static(
         **top,
         **built,
     )
-
-
-def with_settings(static: Static, **flat) -> Static:
-    """``static`` with some flat settings replaced (e.g. ``pubsve_impl="pallas"``)."""
-    out = static
-    for name, value in flat.items():
-        group, key = FLAT_SETTINGS[name]
-        out = replace(out, **{group: replace(getattr(out, group), **{key: value})})
-    return out

@@ -87,14 +87,17 @@ def compile_workers(n_configs: int) -> int:
     return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
 
 
-def switches(exp: config.Experiment, backend: str) -> dict:
+def switches(exp: config.Experiment, backend: str, method: str | None = None) -> dict:
     """The numerical switches that ``exp`` leaves to the backend, resolved: PUBSVE's
     implementation (the Pallas kernel on GPUs, the XLA loop elsewhere, unless
-    [algorithm] pubsve_impl names one) and the environment's own (the arm's
-    simulator). Recorded in the manifest and part of the configuration hash."""
+    [algorithm] pubsve_impl or ``--pubsve-impl`` names one; for ``method``, only where
+    its configuration fits PUBSVE) and the environment's own (the arm's simulator).
+    Recorded in the manifest and part of the configuration hash."""
     from jcps import envs, pubsve
 
-    out = {"pubsve_impl": exp.algorithm.get("pubsve_impl", pubsve.default_impl(backend))}
+    out = {}
+    if method is None or exp.static(method, exp.update_every[0]).needs_upper:
+        out["pubsve_impl"] = exp.algorithm.get("pubsve_impl", pubsve.default_impl(backend))
     return out | envs.switches(exp.env, backend, **exp.env_kwargs)
 
 
@@ -103,17 +106,16 @@ def _config_hash(
     method: str,
     update_every: int,
     n_devices: int = 1,
-    backend: str | None = "cpu",
+    sw: dict | None = None,
 ) -> str:
     """What determines one configuration's arrays (not the profile's name): the
     resolved config (dtype included), the solvers' versions, the numerical switches
-    resolved for ``backend`` and, where it is not 1, the device count (float32 runs
+    ``sw`` (``switches``) and, where it is not 1, the device count (float32 runs
     vectorised for other shard shapes differ by rounding, which chaotic learning runs
     amplify; single-device hashes predate this key).
 
-    ``backend=None`` gives the hash before the switches were recorded (hash scheme
-    1), which ``hash_status`` still accepts where the switches equal what they were
-    then resolved to."""
+    ``sw=None`` gives the hash from before the switches were recorded (hash scheme
+    1), which ``hash_status`` still accepts where they resolve as they did then."""
     from jcps import runner
 
     payload = exp.resolved() | {"method": method, "update_every": update_every}
@@ -123,12 +125,17 @@ def _config_hash(
     payload["numerics"] = runner.numerics(exp.static(method, update_every))
     if n_devices != 1:
         payload["n_devices"] = n_devices
-    if backend is not None:
-        payload["switches"] = switches(exp, backend)
+    if sw is not None:
+        payload["switches"] = sw
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def config_hash(exp: config.Experiment, method: str, ue: int, n_dev: int, backend: str) -> str:
+    """The hash of a configuration computed on ``backend`` with its default switches."""
+    return _config_hash(exp, method, ue, n_dev, switches(exp, backend, method))
 
 
 def _platform(device_kind: str) -> str:
@@ -137,26 +144,37 @@ def _platform(device_kind: str) -> str:
 
 
 def hash_status(
-    exp: config.Experiment, method: str, ue: int, stored: str, n_dev: int, backend: str, entry: dict
-) -> str | None:
-    """Whether a stored configuration file matches what this sweep would compute:
-    "current" (its hash is today's), "scheme 1" (a hash from before the switches were
-    hashed, computed where they resolved as they do now: the same arrays), or None.
+    exp: config.Experiment, method: str, ue: int, stored: str, n_dev: int, sw: dict, entry: dict
+) -> tuple[str | None, dict | None]:
+    """Whether a stored configuration file holds what this code computes with the
+    switches ``sw``: ("current", sw) where its hash is today's; ("scheme 1",
+    switches then) for a hash from before the switches were hashed, where they
+    resolved as ``sw`` on the same kind of backend (``entry``'s device); else
+    (None, None).
 
-    A scheme-1 file's switches were the defaults of the backend that wrote it
-    (``entry``'s device): "auto" PUBSVE and simulator choices resolved there.
+    A scheme-1 file used the backend's defaults: the arm's simulator by platform,
+    PUBSVE's XLA loop on a CPU, and on a GPU the Pallas kernel unless the device
+    script's probe had switched to the loop (unrecorded then: it is recorded so).
     """
-    if stored == _config_hash(exp, method, ue, n_dev, backend):
-        return "current"
-    written_on = _platform(entry.get("device", "cpu"))
-    if stored == _config_hash(exp, method, ue, n_dev, None):
-        from jcps import envs, pubsve
+    if stored == _config_hash(exp, method, ue, n_dev, sw):
+        return "current", sw
+    if stored != _config_hash(exp, method, ue, n_dev, None):
+        return None, None
+    if "pubsve_impl" in sw and "pubsve_impl" in exp.algorithm:  # chosen: not a default
+        return None, None
+    from jcps import envs
 
-        then = {"pubsve_impl": pubsve.default_impl(written_on)}
-        then |= envs.switches(exp.env, written_on, **exp.env_kwargs)
-        if then == switches(exp, backend):
-            return "scheme 1"
-    return None
+    written_on = _platform(entry.get("device", "cpu"))
+    then = dict(sw) | envs.switches(exp.env, written_on, **exp.env_kwargs)
+    if "pubsve_impl" in sw:
+        then["pubsve_impl"] = "xla" if written_on == "cpu" else "unrecorded (GPU, hash scheme 1)"
+    same = {k: v for k, v in then.items() if k != "pubsve_impl"} == {
+        k: v for k, v in sw.items() if k != "pubsve_impl"
+    }
+    now_default = switches(exp, written_on, method).get("pubsve_impl")
+    if same and sw.get("pubsve_impl") == now_default:
+        return "scheme 1", then
+    return None, None
 
 
 def check_writable(out: Path) -> None:
@@ -241,13 +259,16 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
         n_dev = entry.get("device_count", manifest.get("device", {}).get("count", 1))
         entry.setdefault("device", manifest.get("device", {}).get("kind", "cpu"))
         written_on = _platform(entry["device"])
-        status = hash_status(exp, method, ue, stored, n_dev, written_on, entry)
+        # A scheme-2 file's own switches (e.g. --pubsve-impl xla), else the defaults.
+        sw = entry.get("switches") if entry.get("hash_scheme") == 2 else None
+        sw = sw or switches(exp, written_on, method)
+        status, sw_then = hash_status(exp, method, ue, stored, n_dev, sw, entry)
         entry["stale"] = status is None
         if status:
             entry["numerics"] = runner.numerics(exp.static(method, ue))
             entry["numerics_verified"] = "config_hash recomputed with the current solvers"
             entry["hash_scheme"] = 2 if status == "current" else 1
-            entry.setdefault("switches", switches(exp, written_on))
+            entry["switches"] = sw_then
         found[name] = status is not None
     manifest["git"] = resolved_git(manifest.get("git", {}))
     if "commit" in manifest["git"]:
@@ -383,7 +404,8 @@ def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: in
     todo = []
     for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
         name = results.config_file(method, ue)
-        digest = _config_hash(exp, method, ue, n_dev, backend)
+        sw = switches(exp, backend, method)
+        digest = _config_hash(exp, method, ue, n_dev, sw)
         path = out / name
         if resume and path.exists():
             try:
@@ -399,14 +421,18 @@ def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: in
                 # file's): the file carries its own entry
                 entry = json.loads(str(stored["manifest_entry"]))
             stored_hash = str(stored.get("config_hash"))
-            if hash_status(exp, method, ue, stored_hash, n_dev, backend, entry):
-                manifest["configurations"][name] = entry
+            status, sw_then = hash_status(exp, method, ue, stored_hash, n_dev, sw, entry)
+            if status:
+                manifest["configurations"][name] = entry | {
+                    "switches": sw_then,
+                    "hash_scheme": 2 if status == "current" else 1,
+                }
                 continue
             stored_devices = entry.get("device_count", earlier.get("device", {}).get("count", 1))
             if (
                 n_dev > 1
                 and stored_devices == 1
-                and hash_status(exp, method, ue, stored_hash, 1, backend, entry)
+                and hash_status(exp, method, ue, stored_hash, 1, sw, entry)[0]
             ):
                 raise ValueError(
                     f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
@@ -628,7 +654,7 @@ class _Sweep(NamedTuple):
             "episodes_per_s": n_eps / (t2 - t1),
             "n_runs_total": lay.batch,
             "numerics": runner.numerics(static),  # solver versions (methods.*.numerics)
-            "switches": self.manifest["switches"],
+            "switches": switches(self.exp, self.devices[0].platform, method),
             "hash_scheme": 2,
             "config_hash": digest,
         }

@@ -138,3 +138,65 @@ def catapult_hit(theta, v, dx=1e-3, g=9.8):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if gap(mid) >= 0 and mid > 0 else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def ccmaes_update(state: dict, s_raw, phi, theta, R, ridge, n_context_dims):
+    """One C-CMA-ES update, transcribed loop by loop from SPEC §9 (float64).
+
+    ``state`` has W [n, F], C [n, n], var, p_sigma [n], p_c [n], g (updates done).
+    Returns the new state's dict and h_sigma.
+    """
+    W, C, var = state["W"], state["C"], state["var"]
+    n, F = W.shape
+    N, M = len(R), n_context_dims
+    D, mu = n + M, N // 2
+    w_raw = [np.log(mu + 0.5) - np.log(k) if k <= mu else 0.0 for k in range(1, N + 1)]
+    w_sorted = np.array(w_raw) / sum(w_raw)
+    mu_eff = 1.0 / sum(x * x for x in w_sorted)
+    c_1 = 2.0 / ((D + 1.3) ** 2 + mu_eff)
+    c_mu = min(1 - c_1, 2 * (mu_eff - 2 + 1 / mu_eff) / ((D + 2) ** 2 + mu_eff))
+    c_c = (4 + mu_eff / D) / (4 + D + 2 * mu_eff / D)
+    c_s = (mu_eff + 2) / (D + mu_eff + 5)
+    d_s = 1 + 2 * max(0.0, np.sqrt((mu_eff - 1) / (D + 1)) - 1) + c_s + np.log(M + 1)
+    chi_n = np.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n * n))
+    # 1. the baseline: ridge on [1, s_j, s_j s_k (j <= k)], the intercept unpenalised
+    rows = []
+    for s in s_raw:
+        row = [1.0] + [s[j] for j in range(M)]
+        row += [s[j] * s[k] for j in range(M) for k in range(j, M)]
+        rows.append(row)
+    X = np.array(rows)
+    P = np.diag([0.0] + [ridge] * (X.shape[1] - 1))
+    beta = np.linalg.solve(X.T @ X + P, X.T @ R)
+    A = R - X @ beta
+    order = sorted(range(N), key=lambda i: -A[i])  # best first
+    d = np.zeros(N)
+    for rank, i in enumerate(order):
+        d[i] = w_sorted[rank]
+    # 2.
+    sigma = np.sqrt(var)
+    phi_bar = phi.mean(axis=0)
+    m_old = W @ phi_bar
+    Y = [(theta[i] - W @ phi[i]) / sigma for i in range(N)]
+    # 3.
+    lhs = sum(d[i] * np.outer(phi[i], phi[i]) for i in range(N)) + ridge * np.eye(F)
+    rhs = sum(d[i] * np.outer(phi[i], theta[i]) for i in range(N))
+    W_new = np.linalg.solve(lhs, rhs).T
+    # 4.
+    delta = (W_new @ phi_bar - m_old) / sigma
+    lam, B = np.linalg.eigh(C)
+    C_inv_sqrt = B @ np.diag(1 / np.sqrt(lam)) @ B.T
+    p_s = (1 - c_s) * state["p_sigma"] + np.sqrt(c_s * (2 - c_s) * mu_eff) * C_inv_sqrt @ delta
+    g = state["g"] + 1
+    # 5.
+    h_s = 1.0 if (p_s @ p_s) / n / np.sqrt(1 - (1 - c_s) ** (2 * g)) < 2 + 4 / (n + 1) else 0.0
+    # 6.
+    p_c = (1 - c_c) * state["p_c"] + h_s * np.sqrt(c_c * (2 - c_c) * mu_eff) * delta
+    # 7.
+    c_1a = c_1 * (1 - (1 - h_s) * c_c * (2 - c_c))
+    rank_mu = sum(d[i] * np.outer(Y[i], Y[i]) for i in range(N))
+    C_new = (1 - c_1a - c_mu) * C + c_mu * rank_mu + c_1 * np.outer(p_c, p_c)
+    # 8.
+    var_new = var * np.exp(min(0.6, (c_s / d_s) * (np.linalg.norm(p_s) / chi_n - 1))) ** 2
+    new = dict(W=W_new, C=C_new, var=var_new, p_sigma=p_s, p_c=p_c, g=g)
+    return new, h_s

@@ -177,7 +177,8 @@ def test_impl_is_explicit_and_auto_follows_the_backend(monkeypatch):
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5, impl="pallas")
     assert calls == [1]
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5, impl="xla")
-    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "pallas")  # ignored
-    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
     assert calls == [1]
+    monkeypatch.setenv("JCPS_PUBSVE_IMPL", "pallas")  # ignored: "auto" is the backend's
+    pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
+    assert len(calls) == (2 if pubsve.default_impl(jax.default_backend()) == "pallas" else 1)
     assert pubsve.default_impl("gpu") == "pallas" and pubsve.default_impl("cpu") == "xla"

@@ -32,7 +32,9 @@ def test_method_contract(name):
     assert len(names) == len(set(names)), "metric names must be unique when flattened"
     assert set(module.Info._fields) <= set(flat)
     assert all(np.all(np.isfinite(np.asarray(v))) for v in flat.values())
-    np.testing.assert_array_less(np.asarray(flat["kl"]), 1.0 + 1e-3)  # ≤ ε
+    if "kl" in flat:  # the REPS methods: the update's KL meets its bound ε = 1
+        np.testing.assert_array_less(np.asarray(flat["kl"]), 1.0 + 1e-3)
+    assert not np.any(np.asarray(flat["update_failed"]))
     assert np.all(np.linalg.eigvalsh(np.asarray(state.method.policy.Sigma)) > 0)
     assert (state.upper is not None) == static.needs_upper
 

@@ -1,5 +1,6 @@
 """Experiment files, the sweep's results folder, resume, and figures from results."""
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -78,13 +79,22 @@ def test_hashes_of_the_stored_results_are_stable():
     assert str(stored["config_hash"]) == sweep._config_hash(exp, "creps", 200, 1, None)
     entry = {"device": "cpu"}
     digest = str(stored["config_hash"])
-    assert sweep.hash_status(exp, "creps", 200, digest, 1, "cpu", entry) == "scheme 1"
-    # Where the switches resolve otherwise (a GPU runs PUBSVE's Pallas kernel), no.
-    exp_a = config.load(root / "experiments" / "catapult.toml", profile="paper")
+    status = sweep.hash_status(exp, "creps", 200, digest, 1, {}, entry)
+    assert status == ("scheme 1", {})
+    # aC-REPS fits PUBSVE: the CPU's loop, as then; a GPU's kernel would differ.
     stored_a = results.load_npz(root / "results" / "paper" / "catapult" / "acreps__ue200.npz")
     digest_a = str(stored_a["config_hash"])
-    assert sweep.hash_status(exp_a, "acreps", 200, digest_a, 1, "cpu", entry) == "scheme 1"
-    assert sweep.hash_status(exp_a, "acreps", 200, digest_a, 1, "gpu", entry) is None
+    xla, pallas = {"pubsve_impl": "xla"}, {"pubsve_impl": "pallas"}
+    assert sweep.hash_status(exp, "acreps", 200, digest_a, 1, xla, entry) == ("scheme 1", xla)
+    assert sweep.hash_status(exp, "acreps", 200, digest_a, 1, pallas, entry) == (None, None)
+    # The arm's GPU files: MJX and the GPU's default kernel, its use unrecorded then.
+    exp_arm = config.load(root / "experiments" / "arm.toml", profile="paper")
+    arm = results.load_npz(root / "results" / "paper" / "arm" / "acreps__ue100.npz")
+    gpu = {"device": "NVIDIA H100 80GB HBM3"}
+    sw = sweep.switches(exp_arm, "gpu", "acreps")
+    status, then = sweep.hash_status(exp_arm, "acreps", 100, str(arm["config_hash"]), 1, sw, gpu)
+    assert status == "scheme 1" and then["simulator"] == "mjx"
+    assert then["pubsve_impl"].startswith("unrecorded")
 
 
 @pytest.mark.parametrize(
@@ -185,12 +195,20 @@ def test_scheme_1_files_resume_and_verify(tiny, tmp_path):
     assert sweep.verify_numerics(exp, out) == {"creps__ue50.npz": True, "creps__ue100.npz": True}
     manifest = results.load_json(out / "manifest.json")
     assert manifest["configurations"]["creps__ue50.npz"]["hash_scheme"] == 1
+    assert manifest["configurations"]["creps__ue100.npz"]["hash_scheme"] == 2
     assert manifest["switches"] == {"pubsve_impl": "xla"}
-    # Another PUBSVE implementation is another configuration: recomputed.
+    # C-REPS with uniform contexts fits no PUBSVE: its implementation is no switch of it.
+    assert manifest["configurations"]["creps__ue50.npz"]["switches"] == {}
     sweep.run_experiment(exp.with_algorithm(pubsve_impl="pallas"), out, resume=True, progress=False)
-    assert path.stat().st_mtime_ns != stamp
-    entry = results.load_json(out / "manifest.json")["configurations"]["creps__ue50.npz"]
-    assert entry["switches"] == {"pubsve_impl": "pallas"} and entry["hash_scheme"] == 2
+    assert path.stat().st_mtime_ns == stamp
+    # For aC-REPS it is: another implementation is another configuration.
+    exp_a = dataclasses.replace(exp, methods=("acreps",))
+    hashes = {
+        impl: sweep.config_hash(exp_a.with_algorithm(pubsve_impl=impl), "acreps", 50, 1, "cpu")
+        for impl in ("xla", "pallas")
+    }
+    assert hashes["xla"] != hashes["pallas"]
+    assert hashes["xla"] == sweep.config_hash(exp_a, "acreps", 50, 1, "cpu")  # the default
 
 
 def test_chunked_sweep_equals_one_call(tiny, tmp_path):

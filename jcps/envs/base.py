@@ -53,10 +53,6 @@ class Env:
     def n_action_dims(self) -> int:
         return int(self.action_low.shape[0])
 
-    def normalise(self, s):
-        """Raw context -> [0, 1]^M (SPEC §0)."""
-        return (s - self.context_low) / (self.context_high - self.context_low)
-
     def check_contexts(self, s) -> np.ndarray:
         """Eager validation of user-given raw contexts: shape and box."""
         return check_contexts(self.name, self.context_low, self.context_high, s)

@@ -25,6 +25,9 @@ import importlib
 REGISTRY = {  # name: (module, label in figures and tables)
     "creps": ("jcps.methods.creps", "C-REPS"),
     "acreps": ("jcps.methods.acreps", "aC-REPS"),
+    "ccmaes": ("jcps.methods.ccmaes", "C-CMA-ES"),
+    "accmaes": ("jcps.methods.accmaes", "aC-CMA-ES"),
+    "accmaes_draw": ("jcps.methods.accmaes_draw", "aC-CMA-ES (softmax draw)"),
 }
 NAMES = tuple(REGISTRY)
 

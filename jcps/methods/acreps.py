@@ -20,8 +20,6 @@ from jcps.episodes import Batch, Task
 from jcps.methods import creps
 from jcps.schema import Hyper, Static
 
-LABEL = "aC-REPS"
-
 
 class State(NamedTuple):
     policy: policy.PolicyState
@@ -73,9 +71,25 @@ def _landmarks(static: Static, dtype):
 def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tuple[State, Info]:
     """Refit the SVR, normalise every reward, draw the training set, ``reps_update``."""
     key_reservoir, key_draw = jax.random.split(key)
+    r_bar, hist_ok, level = normalised_rewards(static, hyper, state, batch, key_reservoir)
+    idx, mask = acreps.select(
+        key_draw, r_bar, hist_ok, hyper.acreps.tau, static.n_samples_per_update
+    )
+    pol, info = creps.reps_update(static, hyper, state.policy, batch, idx, mask)
+    index, beta, kkt = level
+    return State(pol, index, beta), Info(*info, svr_kkt=kkt)
+
+
+def normalised_rewards(static: Static, hyper: Hyper, state, batch: Batch, key):
+    """r̄ of every history row (SPEC §5) after the SVR's refit on its reservoir.
+
+    ``state`` has ``svr_index`` and ``svr_beta`` (aC-REPS's, or any method that keeps
+    them). Returns r̄ [cap], which rows are real finite episodes, and the SVR's new
+    (reservoir index, warm start, KKT violation).
+    """
     h, ue, cap = batch.history, static.update_every, static.history_capacity
     dtype, M = h.r.dtype, static.features.n_context_dims
-    index, changed = acreps.reservoir(key_reservoir, state.svr_index, h.n - ue, ue)
+    index, changed = acreps.reservoir(key, state.svr_index, h.n - ue, ue)
     valid = (index >= 0) & jnp.isfinite(h.r[jnp.maximum(index, 0)])
     rows = jnp.maximum(index, 0)
     y = jnp.where(valid, h.r[rows], 0.0)
@@ -100,8 +114,4 @@ def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tup
         lambda sb: svr.predict(level, sb), s_pad.reshape(n_blocks, block, M)
     ).reshape(-1)[:cap]
     r_bar = acreps.normalised_rewards(r_hist, pubsve.predict(batch.upper, h.s), level_hist, hist_ok)
-    idx, mask = acreps.select(
-        key_draw, r_bar, hist_ok, hyper.acreps.tau, static.n_samples_per_update
-    )
-    pol, info = creps.reps_update(static, hyper, state.policy, batch, idx, mask)
-    return State(pol, index, level.beta), Info(*info, svr_kkt=s_info.kkt_violation)
+    return r_bar, hist_ok, (index, level.beta, s_info.kkt_violation)

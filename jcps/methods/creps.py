@@ -16,7 +16,7 @@ Example:
     >>> theta = state.policy.W[:, 0] + jax.random.normal(jax.random.key(1), (30, 1))
     >>> h = episodes.empty_history(30, 1, 1, jnp.result_type(float))
     >>> h = episodes.append(h, u, theta, -theta[:, 0] ** 2)
-    >>> batch = episodes.Batch(h, None, None, None)
+    >>> batch = episodes.Batch(h, None, None, None, task)
     >>> state, info = update(static, schema.Hyper(), state, batch, None)
     >>> bool(abs(info.kl - 1.0) < 1e-2)
     True
@@ -33,8 +33,6 @@ from jaxtyping import Array, Bool, Float, Int
 from jcps import creps, features, policy
 from jcps.episodes import Batch, Task
 from jcps.schema import Hyper, Static
-
-LABEL = "C-REPS"
 
 
 class State(NamedTuple):

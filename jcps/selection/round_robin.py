@@ -1,5 +1,6 @@
-"""Round robin over the K training contexts: the baseline of active selection. It
-records ρ like the bandit (for the diagnostics) but never reads it."""
+"""Round robin over the K training contexts: the baseline of active selection. Its
+diagnostics record ρ where the run fits V̂ anyway (aC-REPS) and 0 where it does not
+(C-REPS: round robin fits no V̂ of its own); the choice never reads ρ."""
 
 from __future__ import annotations
 
