@@ -1,4 +1,5 @@
-"""The benchmark's baseline: C-REPS and aC-REPS loops in NumPy/SciPy, one run at a time.
+"""The benchmark's baseline: C-REPS, aC-REPS and C-CMA-ES loops in NumPy/SciPy, one run
+at a time.
 
 Written from the formulas (SPEC §1, §2), not from jcps's code: SciPy's L-BFGS-B
 on the C-REPS dual in the rewards' own units, NumPy least squares for the
@@ -12,9 +13,16 @@ from collections import deque
 
 import numpy as np
 
-from tests.oracles import rastrigin_reward, rbf, solve_creps_dual, sor_pubsve, weighted_fit
+from tests.oracles import (
+    ccmaes_update,
+    rastrigin_reward,
+    rbf,
+    solve_creps_dual,
+    sor_pubsve,
+    weighted_fit,
+)
 
-__all__ = ["acreps_loop", "creps_loop", "quadratic_features", "rastrigin_reward"]
+__all__ = ["acreps_loop", "ccmaes_loop", "creps_loop", "quadratic_features", "rastrigin_reward"]
 
 
 def quadratic_features(s):
@@ -115,3 +123,34 @@ def acreps_loop(
         W, Sigma = weighted_fit(Pt, Tt, w, ridge, Pt @ W.T)
         Sigma += 1e-12 * np.eye(1)
     return W, Sigma
+
+
+def ccmaes_loop(
+    reward,
+    n_episodes,
+    update_every,
+    rng,
+    ridge=1e-10,
+    sigma0=1.0,
+    context_box=(-5.0, 5.0),
+    action_box=(-5.0, 5.0),
+    **_,
+):
+    """C-CMA-ES on a 1-D-context, 1-D-action task, one episode at a time: the last
+    N = ``update_every`` episodes, one update (SPEC §9, ``tests.oracles``) after each N.
+    Returns the final (W, Σ)."""
+    lo, hi = context_box
+    state = dict(W=np.zeros((1, 3)), C=np.eye(1), var=sigma0**2, p_sigma=np.zeros(1))
+    state |= dict(p_c=np.zeros(1), g=0)
+    buffer: deque = deque(maxlen=update_every)
+    for episode in range(1, n_episodes + 1):
+        s = rng.uniform(lo, hi)
+        phi = quadratic_features((s - lo) / (hi - lo))
+        Sigma = state["var"] * state["C"]
+        a = np.clip(rng.multivariate_normal(state["W"] @ phi, Sigma), *action_box)
+        buffer.append((s, phi, a, reward(s, a)))
+        if episode % update_every == 0:
+            S = np.array([[b[0]] for b in buffer])
+            P, T, R = (np.array([b[i] for b in buffer]) for i in (1, 2, 3))
+            state, _ = ccmaes_update(state, S, P, T, R, ridge, 1)
+    return state["W"], state["var"] * state["C"]

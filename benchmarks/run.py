@@ -25,7 +25,11 @@ def bench_reference(n_episodes: int, update_every: int, method: str = "creps") -
     """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style)."""
     env = envs.make("rastrigin")
     rng = np.random.default_rng(0)
-    loop = reference.creps_loop if method == "creps" else reference.acreps_loop
+    loop = {
+        "creps": reference.creps_loop,
+        "acreps": reference.acreps_loop,
+        "ccmaes": reference.ccmaes_loop,
+    }[method]
     t0 = time.perf_counter()
     loop(
         lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a),
@@ -245,10 +249,10 @@ def main(argv: list[str] | None = None) -> int:
     device = jax.devices()[0]
     print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
     rows = {}
-    for method in ("creps", "acreps"):
+    for method in ("creps", "acreps", "ccmaes"):
         ref = bench_reference(args.ref_episodes, args.update_every, method)
         # aC-REPS's cost per episode grows with the history: both sides get the same length.
-        n_ours = args.episodes if method == "creps" else args.ref_episodes
+        n_ours = args.ref_episodes if method == "acreps" else args.episodes
         ours = bench_jcps(args.runs, n_ours, args.update_every, method)
         rows[method] = {
             "reference": ref,
@@ -258,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\ncontextual Rastrigin, update every {args.update_every}, N_upd = 200, eps = 1; "
         f"reference {args.ref_episodes} episodes; jcps C-REPS {args.episodes}, "
-        f"aC-REPS {args.ref_episodes} episodes a run"
+        f"aC-REPS {args.ref_episodes} episodes a run; C-CMA-ES N = update every, sigma0 = 1"
     )
     print(
         f"{'method':8} {'implementation':40} {'runs':>5} {'s':>8} {'episodes/s':>12} "

@@ -30,6 +30,13 @@ COLORS = {
     "acreps": "tab:orange",
     "creps+active": "tab:green",
     "creps+round_robin": "tab:purple",
+    "ccmaes": "tab:red",
+    "accmaes": "tab:brown",
+    "accmaes_draw": "tab:pink",
+    "creps+continuous": "tab:olive",
+    "acreps+round_robin": "tab:cyan",
+    "acreps+active": "tab:gray",
+    "acreps+continuous": "gold",
 }
 
 
@@ -96,47 +103,25 @@ def landscape(folder: Path, out: Path, stem: str) -> list[Path]:
 
 
 def learning_curves(
-    folder: Path, out: Path, stem: str, title: str, best_run: bool = False, logy: bool = True
+    folder: Path,
+    out: Path,
+    stem: str,
+    title: str,
+    best_run: bool = False,
+    logy: bool = True,
+    also: tuple[tuple[str, str], ...] = (),
 ) -> list[Path]:
-    """Quartiles (25/50/75 %) of the test error over runs, best configuration per method."""
+    """Quartiles (25/50/75 %) of the test error over runs, best configuration per method;
+    ``also``: (sibling folder, method) pairs drawn beside them (the same task and seeds)."""
     manifest, runs = results.load_runs(folder)
-    rows = results.summarise(manifest, runs)
-    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
-    floor = manifest["error_floor"]  # below it the errors are float rounding
     fig, ax = plt.subplots(figsize=(4.6, 3.2))
-    for method in manifest["config"]["methods"]:
-        if not any(r["method"] == method for r in rows):
-            continue
-        best = results.best_configuration(rows, method)
-        arr = runs[(method, best["update_every"])]
-        g = next(
-            i
-            for i in range(arr["test_error"].shape[0])
-            if all(float(arr[k][i]) == best[k] for k in traced)
-        )
-        err = arr["test_error"][g]
-        ep = arr["episodes"]
-        q25, q50, q75 = np.percentile(err, [25, 50, 75], axis=0)
-        if logy:  # float32 errors of converged policies are rounding noise around 0
-            q25, q50, q75 = (np.maximum(q, floor) for q in (q25, q50, q75))
-        conf = ", ".join(
-            [f"update every {best['update_every']}"]
-            + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
-        )
-        c = COLORS.get(method)
-        ax.plot(ep, q50, color=c, lw=1.6, label=f"{methods.label(method)} ({conf})")
-        ax.plot(ep, q25, color=c, lw=0.8)
-        ax.plot(ep, q75, color=c, lw=0.8)
-        ax.fill_between(ep, q25, q75, color=c, alpha=0.15, lw=0)
-        if best_run:
-            i_best = int(np.argmin(err[:, -1]))
-            ax.plot(
-                ep,
-                np.maximum(err[i_best], floor) if logy else err[i_best],
-                color=c,
-                lw=1.0,
-                ls="--",
-            )
+    floor = manifest["error_floor"]  # below it the errors are float rounding
+    drawn = [(manifest, runs, m) for m in manifest["config"]["methods"]]
+    for sibling, method in also:
+        if (Path(folder).parent / sibling / "manifest.json").exists():
+            drawn.append((*results.load_runs(Path(folder).parent / sibling), method))
+    for manifest_m, runs_m, method in drawn:
+        _draw_pick(ax, manifest_m, runs_m, method, floor, best_run, logy)
     if logy:
         ax.set_yscale("log")
     ax.set_xlabel("episodes")
@@ -148,6 +133,44 @@ def learning_curves(
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both", lw=0.4)
     return _save(fig, out, stem)
+
+
+def _draw_pick(ax, manifest, runs, method, floor, best_run: bool, logy: bool) -> None:
+    """One method's pick (the selection protocol's) as quartile curves."""
+    rows = results.summarise(manifest, runs)
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    if not any(r["method"] == method for r in rows):
+        return
+    best = results.best_configuration(rows, method)
+    arr = runs[(method, best["update_every"])]
+    g = next(
+        i
+        for i in range(arr["test_error"].shape[0])
+        if all(float(arr[k][i]) == best[k] for k in traced)
+    )
+    err = arr["test_error"][g]
+    ep = arr["episodes"]
+    q25, q50, q75 = np.percentile(err, [25, 50, 75], axis=0)
+    if logy:  # float32 errors of converged policies are rounding noise around 0
+        q25, q50, q75 = (np.maximum(q, floor) for q in (q25, q50, q75))
+    conf = ", ".join(
+        [f"update every {best['update_every']}"]
+        + [f"{'ε' if k == 'epsilon' else k} = {best[k]:g}" for k in traced]
+    )
+    c = COLORS.get(method)
+    ax.plot(ep, q50, color=c, lw=1.6, label=f"{methods.label(method)} ({conf})")
+    ax.plot(ep, q25, color=c, lw=0.8)
+    ax.plot(ep, q75, color=c, lw=0.8)
+    ax.fill_between(ep, q25, q75, color=c, alpha=0.15, lw=0)
+    if best_run:
+        i_best = int(np.argmin(err[:, -1]))
+        ax.plot(
+            ep,
+            np.maximum(err[i_best], floor) if logy else err[i_best],
+            color=c,
+            lw=1.0,
+            ls="--",
+        )
 
 
 def pubsve_toy(folder: Path, out: Path, stem: str) -> list[Path]:
@@ -416,6 +439,40 @@ FIGURES = (
         "fig4b_arm_learning_curves",
     ),
     ("catapult_active", "manifest.json", active_selection, "fig5_catapult_active_selection"),
+    # The outlook (issue 19): C-CMA-ES and aC-CMA-ES beside the REPS picks, same seeds.
+    (
+        "rastrigin_cmaes",
+        "manifest.json",
+        functools.partial(
+            learning_curves,
+            title="Contextual Rastrigin: C-CMA-ES and aC-CMA-ES",
+            also=(("rastrigin", "creps"), ("rastrigin", "acreps")),
+        ),
+        "outlook_rastrigin_cmaes_learning_curves",
+    ),
+    (
+        "catapult_cmaes",
+        "manifest.json",
+        functools.partial(
+            learning_curves,
+            title="Catapult: C-CMA-ES and aC-CMA-ES",
+            also=(("catapult", "creps"), ("catapult", "acreps")),
+        ),
+        "outlook_catapult_cmaes_learning_curves",
+    ),
+    # Issue 20: continuous context selection against D-UCB, round robin and uniform.
+    (
+        "catapult_continuous",
+        "manifest.json",
+        functools.partial(learning_curves, title="Catapult: context selection (Fig. 5's protocol)"),
+        "outlook_catapult_continuous_selection",
+    ),
+    (
+        "rastrigin2d_continuous",
+        "manifest.json",
+        functools.partial(learning_curves, title="Contextual Rastrigin, M = 2: context selection"),
+        "outlook_rastrigin2d_continuous_selection",
+    ),
 )
 
 

@@ -1004,11 +1004,11 @@ def build(root: Path, studies: Path | None = None) -> dict:
         studies = root / "studies"
     claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root, studies)
     claims += fig4_claims(root) + fig5_claims(root, studies)
-    from jcps import report_outlook  # it builds on this module's statistics
+    from jcps import report_outlook, report_selection  # they build on this module
 
-    claims += report_outlook.claims(root)
+    claims += report_outlook.claims(root) + report_selection.claims(root)
     sources = {}
-    outlook = [f"{env}_cmaes" for env in report_outlook.ENVS]
+    outlook = [f"{env}_cmaes" for env in report_outlook.ENVS] + list(report_selection.FOLDERS)
     for name in ("rastrigin", "catapult", "arm", "catapult_active", *outlook):
         if (root / name / "manifest.json").exists():
             sources[name] = results.provenance(results.load_json(root / name / "manifest.json"))
@@ -1027,6 +1027,7 @@ def build(root: Path, studies: Path | None = None) -> dict:
     tables["catapult_ridge"] = ridge_study_rows(studies)
     tables["arm_sigma"] = arm_study_rows(studies)
     tables["outlook"] = report_outlook.tables(root)
+    tables["continuous_selection"] = report_selection.tables(root)
     return {"root": str(root), "claims": claims, "sources": sources, "tables": tables}
 
 
@@ -1086,10 +1087,11 @@ def _md_claims(rep: dict) -> list[str]:
 
 def _md_tables(t: dict) -> list[str]:
     """The evidence tables that the report has."""
-    from jcps import report_outlook
+    from jcps import report_outlook, report_selection
 
     out = _md_wilcoxon(t) + _md_selection(t) + _md_fig5(t) + _md_studies(t)
-    return out + report_outlook.markdown(t.get("outlook", {}))
+    out += report_outlook.markdown(t.get("outlook", {}))
+    return out + report_selection.markdown(t.get("continuous_selection", {}))
 
 
 def _md_wilcoxon(t: dict) -> list[str]:

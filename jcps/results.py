@@ -321,7 +321,8 @@ def provenance(manifest: dict) -> dict:
         numerics[name] = entry.get("numerics")
     solvers = sorted(
         {
-            ", ".join(f"{k} {v}" for k, v in n.items() if k in ("creps", "svr"))
+            # the solvers' versions ("creps", "svr", "ccmaes"), not their settings
+            ", ".join(f"{k} {v}" for k, v in sorted(n.items()) if "_" not in k)
             for n in numerics.values()
             if n
         }

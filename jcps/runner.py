@@ -128,7 +128,9 @@ def sample_batch(static: Static, task: Task, state: RunState, key_update):
 def choose(static: Static, task: Task, hyper: Hyper, state: RunState, sel_state, key_episode):
     """Sequential selection: one episode's arm, context u and parameters θ."""
     hyper = cast(static, hyper)
-    arm, u = selection.get(static.context_selection).choose(static, hyper, sel_state)
+    # The selection's own key (candidate contexts) leaves θ's key as it was.
+    key_choice = jax.random.fold_in(key_episode, 1)
+    arm, u = selection.get(static.context_selection).choose(static, hyper, sel_state, key_choice)
     pol, lo, hi = state.method.policy, task.action_low, task.action_high
     return arm, u, policy.sample(key_episode, pol, _phi(static, state, u), lo, hi)
 
@@ -186,7 +188,7 @@ def _sequential_episodes(static, task, env, hyper, state: RunState, key):
 
     keys = jax.random.split(key, static.update_every)
     sel_state, (u, theta, r, arms, rhos) = jax.lax.scan(episode, state.selection, keys)
-    return u, theta, r, sel_state, sel.info(static, arms, rhos)
+    return u, theta, r, sel_state, sel.info(static, arms, rhos, u)
 
 
 def _step(static, task, env, hyper, state: RunState, key_update, apply):

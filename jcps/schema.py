@@ -4,10 +4,11 @@ Two kinds of input (STYLE: Architecture):
 
 - ``Static`` (frozen dataclass, closed over at trace time): shapes, counts, names,
   iteration budgets and numerical switches. Its component settings are groups:
-  ``policy``, ``creps``, ``pubsve``, ``svr``, ``bandit``.
+  ``policy``, ``creps``, ``pubsve``, ``svr``, ``bandit``, ``continuous``.
 - ``Hyper`` (NamedTuple of scalars, traced and vmappable): one sub-tuple per
   component: ``policy`` (σ0, ridge, ridge_constant), ``creps`` (ε, η_min), ``acreps`` (τ),
-  ``pubsve`` (H, γ, ω), ``svr`` (C, ε), ``bandit`` (the D-UCB's γ, B, ξ).
+  ``pubsve`` (H, γ, ω), ``svr`` (C, ε), ``bandit`` (the D-UCB's γ, B, ξ, which the
+  continuous selection shares), ``continuous`` (its kernel width).
 
 Experiment files name every field flat (``[algorithm] pubsve_capacity``,
 ``[hyper] svr_C``): the flat name is the group's prefix plus the field's name, and
@@ -73,6 +74,10 @@ class SvrHyper(NamedTuple):
     epsilon: Scalar = 0.1
 
 
+class ContinuousHyper(NamedTuple):
+    width: Scalar = 100.0  # RBF width w of the progress model on normalised contexts
+
+
 class Hyper(NamedTuple):
     """Traced, vmappable hyperparameters of every component (scalars, or arrays under
     vmap); a component that a run does not use ignores its group."""
@@ -83,6 +88,7 @@ class Hyper(NamedTuple):
     pubsve: PubsveHyper = PubsveHyper()
     svr: SvrHyper = SvrHyper()
     bandit: bandit.DUCB = bandit.DUCB()
+    continuous: ContinuousHyper = ContinuousHyper()
 
 
 # group name: (its type, the prefix of its flat names)
@@ -93,6 +99,7 @@ HYPER_GROUPS = {
     "pubsve": (PubsveHyper, ""),
     "svr": (SvrHyper, "svr_"),
     "bandit": (bandit.DUCB, "ducb_"),
+    "continuous": (ContinuousHyper, "continuous_"),
 }
 FLAT_HYPER = {
     prefix + name: (group, name)
@@ -116,6 +123,7 @@ HYPER_RULES = {
     "ducb_gamma": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
     "ducb_B": (lambda v: v >= 0, ">= 0"),
     "ducb_xi": (lambda v: v >= 0, ">= 0"),
+    "continuous_width": (lambda v: v > 0, "> 0"),
 }
 assert len(FLAT_HYPER) == sum(len(k._fields) for k, _ in HYPER_GROUPS.values()), (
     "two traced values share a flat name: give one group a prefix"
@@ -226,12 +234,22 @@ class BanditSettings:
             )
 
 
+@dataclass(frozen=True)
+class ContinuousSettings:
+    candidates: int = 256  # uniform candidate contexts per episode
+    memory: int = 1000  # episodes the progress model remembers (a ring buffer)
+
+    def __post_init__(self):
+        _positive_ints(self, "continuous_", ("candidates", "memory"))
+
+
 SETTINGS_GROUPS = {
     "policy": (PolicySettings, ""),
     "creps": (CrepsSettings, ""),
     "pubsve": (PubsveSettings, "pubsve_"),
     "svr": (SvrSettings, "svr_"),
     "bandit": (BanditSettings, ""),
+    "continuous": (ContinuousSettings, "continuous_"),
 }
 FLAT_SETTINGS = {
     prefix + f.name: (group, f.name)
@@ -266,7 +284,7 @@ class Static:
             ``active``, ``round_robin``).
         n_samples_per_update: N_upd, the training-set size.
         dtype: the run's float type; None: JAX's default float.
-        policy, creps, pubsve, svr, bandit: the components' settings.
+        policy, creps, pubsve, svr, bandit, continuous: the components' settings.
     """
 
     features: FeatureSpec
@@ -281,6 +299,7 @@ class Static:
     pubsve: PubsveSettings = field(default_factory=PubsveSettings)
     svr: SvrSettings = field(default_factory=SvrSettings)
     bandit: BanditSettings = field(default_factory=BanditSettings)
+    continuous: ContinuousSettings = field(default_factory=ContinuousSettings)
 
     def __post_init__(self):
         from jcps import methods, selection, svr
@@ -296,6 +315,9 @@ class Static:
                 f"unknown context_selection {self.context_selection!r}; "
                 f"choose one of {selection.NAMES}"
             )
+        check = getattr(selection.get(self.context_selection), "check", None)
+        if check is not None:
+            check(self)
         if self.dtype not in (None, "float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         M = self.features.n_context_dims

@@ -200,3 +200,27 @@ def ccmaes_update(state: dict, s_raw, phi, theta, R, ridge, n_context_dims):
     var_new = var * np.exp(min(0.6, (c_s / d_s) * (np.linalg.norm(p_s) / chi_n - 1))) ** 2
     new = dict(W=W_new, C=C_new, var=var_new, p_sigma=p_s, p_c=p_c, g=g)
     return new, h_s
+
+
+def continuous_ucb(candidates, mem_s, mem_rho, mem_w, width, B, xi):
+    """The continuous selection's bound at each candidate, loop by loop (issue 20):
+    K(c) = Σ_j w_j k(c, s_j), X(c) = Σ_j w_j k ρ_j / K(c), soft count N(c) = K(c) / m(c)
+    with m the kernel's mass in the box (erf), bonus 2B √(ξ log max(Σ w, 1) / N(c));
+    +inf where N(c) is 0."""
+    from scipy.special import erf
+
+    n = max(float(np.sum(mem_w)), 1.0)
+    r = np.sqrt(width)
+    out = []
+    for c in candidates:
+        K = S = 0.0
+        for s, rho, w in zip(mem_s, mem_rho, mem_w, strict=True):
+            k = np.exp(-width * np.sum((c - s) ** 2))
+            K += w * k
+            S += w * k * rho
+        mass = 1.0  # ∫ over the box of the kernel at c, relative to the centre's
+        for x in c:
+            mass *= (erf(r * (1 - x)) + erf(r * x)) / (2 * erf(r / 2))
+        N = K / mass
+        out.append(np.inf if N <= 1e-30 else S / K + 2 * B * np.sqrt(xi * np.log(n) / N))
+    return np.array(out)

@@ -54,7 +54,14 @@ def drive(learner, n_updates):
 
 
 @pytest.mark.parametrize(
-    "method,selection", [("creps", "uniform"), ("acreps", "uniform"), ("creps", "active")]
+    "method,selection",
+    [
+        ("creps", "uniform"),
+        ("acreps", "uniform"),
+        ("creps", "active"),
+        ("ccmaes", "uniform"),
+        ("accmaes", "uniform"),
+    ],
 )
 def test_ask_tell_equals_the_batched_runner(method, selection):
     static = schema.make_static(
@@ -68,10 +75,11 @@ def test_ask_tell_equals_the_batched_runner(method, selection):
     state, m = jax.jit(runner.make_run(static, ENV))(schema.make_hyper(**HYPER), jax.random.key(3))
     learner = make_learner(method, selection)
     metrics = drive(learner, U)
-    np.testing.assert_allclose([x["eta"] for x in metrics], np.asarray(m.method.eta), rtol=1e-9)
-    np.testing.assert_allclose(
-        [x["kl"] for x in metrics], np.asarray(m.method.kl), rtol=1e-7, atol=1e-9
-    )
+    # The update's records, whichever the method (η and KL for REPS, σ for CMA-ES).
+    for name, value in m.method._asdict().items():
+        np.testing.assert_allclose(
+            [x[name] for x in metrics], np.asarray(value, float), rtol=1e-7, atol=1e-9
+        )
     np.testing.assert_allclose(learner.policy.W, np.asarray(state.method.policy.W), rtol=1e-9)
     np.testing.assert_allclose(
         learner.policy.Sigma, np.asarray(state.method.policy.Sigma), rtol=1e-9

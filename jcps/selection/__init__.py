@@ -6,11 +6,13 @@ Two shapes, told apart by the module's ``BATCHED``:
   whole batch of normalised contexts at once (the runner then evaluates the batch
   and the test grid in one vectorised call of the reward);
 - sequential (``active``, ``round_robin``): episode by episode,
-  ``init(static, dtype) -> State``, ``choose(static, hyper, state) -> (arm, u)``,
-  ``observe(static, hyper, state, arm, u, r, upper) -> (State, ρ)`` and
-  ``info(static, arms, rhos) -> Info`` (per-update diagnostics).
+  ``init(static, dtype) -> State``, ``choose(static, hyper, state, key) -> (arm, u)``
+  (arm −1 where there are none), ``observe(static, hyper, state, arm, u, r, upper) ->
+  (State, ρ)`` and ``info(static, arms, rhos, contexts) -> Info`` (per-update
+  diagnostics).
 
-Every module has ``needs_upper(static)``: whether it reads PUBSVE's V̂ (``upper``).
+Every module has ``needs_upper(static)``: whether it reads PUBSVE's V̂ (``upper``),
+and may have ``check(static)``, which ``Static`` calls to refuse settings it cannot use.
 A new selection is one module plus one line here (imported when asked for).
 """
 
@@ -20,6 +22,7 @@ REGISTRY = {  # name: (module, label in figures and tables)
     "uniform": ("jcps.selection.uniform", "uniform contexts"),
     "active": ("jcps.selection.ducb", "active context selection"),
     "round_robin": ("jcps.selection.round_robin", "round robin"),
+    "continuous": ("jcps.selection.continuous", "continuous context selection"),
 }
 NAMES = tuple(REGISTRY)
 

@@ -39,8 +39,11 @@ def init(static: Static, dtype) -> bandit.BanditState:
     return bandit.init(training_contexts(static, dtype).shape[0], dtype)
 
 
-def choose(static: Static, hyper: Hyper, state: bandit.BanditState, strategy: str = STRATEGY):
-    """The next episode's arm and its normalised context."""
+def choose(
+    static: Static, hyper: Hyper, state: bandit.BanditState, key=None, strategy: str = STRATEGY
+):
+    """The next episode's arm and its normalised context (``key``: unused, the bandit
+    is deterministic)."""
     arm = bandit.select(state, hyper.bandit, strategy)
     return arm, training_contexts(static, state.N.dtype)[arm]
 
@@ -61,7 +64,7 @@ def observe(static: Static, hyper: Hyper, state: bandit.BanditState, arm, u, r, 
     return bandit.update(state, arm, rho, hyper.bandit, jnp.where(ok, r, jnp.nan)), rho
 
 
-def info(static: Static, arms: Int[Array, " B"], rhos: Float[Array, " B"]) -> Info:
+def info(static: Static, arms: Int[Array, " B"], rhos: Float[Array, " B"], contexts=None) -> Info:
     """Per training context: how often it was played and its mean ρ (Fig. 5's
     diagnostics: is the bandit steered by ρ or by its exploration bonus?)."""
     n_arms = training_contexts(static, rhos.dtype).shape[0]

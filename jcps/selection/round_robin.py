@@ -15,6 +15,6 @@ def needs_upper(static: Static) -> bool:
     return False
 
 
-def choose(static, hyper, state):
+def choose(static, hyper, state, key=None):
     """Arm t mod K."""
     return ducb.choose(static, hyper, state, strategy="round_robin")
