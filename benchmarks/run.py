@@ -284,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     # update); the batched runner evaluates them at once. Same work, same machine.
     selection = {
         name: bench_jcps(args.runs, 4000, args.update_every, "creps", "catapult", name)
-        for name in ("uniform", "round_robin", "active")
+        for name in ("uniform", "round_robin", "active", "continuous")
     }
     print(f"\ncatapult, C-REPS, {args.runs} runs x 4000 episodes: context selection")
     for name, row in selection.items():

@@ -105,10 +105,12 @@ class Learner:
             clipped to it.
         initial_mean: the initial policy mean [N] (e.g. a demonstration's DMP
             weights).
-        method: "creps" or "acreps".
+        method: a name of ``jcps.methods.REGISTRY``: "creps", "acreps", "ccmaes",
+            "accmaes" or "accmaes_draw".
         context_selection: "uniform" (contexts drawn from the box, or given by the
             user in ``ask``), "active" (the discounted-UCB bandit over
-            ``n_training_contexts`` grid contexts) or "round_robin".
+            ``n_training_contexts`` grid contexts), "round_robin" or "continuous"
+            (anywhere in the box, by a discounted kernel model of the progress).
         features: "constant", "linear", "affine", "quadratic", "cubic" or "nystroem".
         update_every: episodes between two policy updates.
         max_episodes: the run's length (sizes the history buffers).

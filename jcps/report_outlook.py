@@ -16,6 +16,8 @@ from jcps import methods, results
 from jcps.report import (
     ALPHA,
     CONVERGED,
+    NOT_REPRODUCED,
+    PARTLY,
     REPRODUCED,
     Experiment,
     claim,
@@ -81,7 +83,18 @@ def pair_tables(exp: Experiment, method: str, baseline: str) -> dict[str, list[d
 def _verdict_as_fast(p: float, diff: float) -> str:
     """ "At least as fast": reproduced unless C-CMA-ES's per-run log-area is
     significantly larger (paired Wilcoxon p < 0.05 with median difference > 0)."""
-    return "not reproduced" if p < ALPHA and diff > 0 else REPRODUCED
+    return NOT_REPRODUCED if p < ALPHA and diff > 0 else REPRODUCED
+
+
+def _verdict_variant(p: float, diff: float, worse_after_holm: int) -> str:
+    """Reproduced if the variant's pick has a significantly lower per-run log-area up to
+    chosen_at than C-CMA-ES's pick (paired Wilcoxon p < 0.05, median difference < 0)
+    and no grid cell is significantly worse at the final episode after Holm's
+    correction; partly if only the first holds; not reproduced otherwise. The cell
+    marks are Fig. 3(b)'s (+ better, o no detectable difference, − worse)."""
+    if p < ALPHA and diff < 0:
+        return REPRODUCED if worse_after_holm == 0 else PARTLY
+    return NOT_REPRODUCED
 
 
 def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
@@ -147,7 +160,7 @@ def variant_claims(cma: Experiment) -> list[dict]:
             f"(paired difference {diff:.3g}); cells at the final episode `{final}` "
             f"({final.count('+')} better, {final.count('−')} worse, {worse} worse after Holm)"
         )
-        verdict = REPRODUCED if p < ALPHA and diff < 0 else "not reproduced"
+        verdict = _verdict_variant(p, diff, worse)
         out.append(
             claim(
                 FIGURE,
@@ -159,9 +172,7 @@ def variant_claims(cma: Experiment) -> list[dict]:
                 f"{cma.describe(pick)} vs {cma.describe(base)}",
                 cma.folder.name,
                 verdict,
-                "Reproduced if the pick's per-run log-area up to chosen_at is significantly "
-                "lower than C-CMA-ES's pick (paired Wilcoxon p < 0.05, median difference < 0); "
-                "the cell marks are Fig. 3(b)'s (+ better, o no detectable difference, − worse).",
+                _verdict_variant.__doc__,
                 pairs=len(x),
             )
         )

@@ -16,6 +16,7 @@ import numpy as np
 from jcps import methods, results
 from jcps.report import (
     ALPHA,
+    NOT_REPRODUCED,
     REGIONS,
     REPRODUCED,
     claim,
@@ -64,6 +65,7 @@ def comparison(folder: Path) -> dict | None:
             "final_mean": float(final.mean()),
             "final_se": float(final.std(ddof=1) / np.sqrt(len(final))),
             "final_median": float(np.median(final)),
+            "above_0.1": int(np.sum(final > 0.1)),  # runs far from the optimum at the end
             "last_2000_mean": float(window_mean(err, ep).mean()),
         }
         if catapult:
@@ -83,6 +85,9 @@ def comparison(folder: Path) -> dict | None:
                 "reference": b,
                 "final_diff_median": float(np.median(x - y)),
                 "final_p": wilcoxon(x, y),
+                "last_2000_diff_median": float(
+                    np.median(window_mean(xa, ep) - window_mean(xb, ep))
+                ),
                 "last_2000_p": wilcoxon(window_mean(xa, ep), window_mean(xb, ep)),
                 "n": len(x),
             }
@@ -102,7 +107,7 @@ def _verdict_gain(p: float, diff: float) -> str:
     """Reproduced if the continuous selection's final errors are significantly lower
     than D-UCB's (paired Wilcoxon p < 0.05, median difference < 0); otherwise "not
     reproduced", which with p ≥ 0.05 means no detectable difference."""
-    return REPRODUCED if p < ALPHA and diff < 0 else "not reproduced"
+    return REPRODUCED if p < ALPHA and diff < 0 else NOT_REPRODUCED
 
 
 def claims(root: Path) -> list[dict]:
@@ -156,15 +161,16 @@ def markdown(t: dict) -> list[str]:
     for folder, comp in t.items():
         lines += ["", f"## Continuous context selection: {folder}", ""]
         regions = "regions" in comp["rows"][0]
-        head = "| method | selection | final mean ± s.e. | median | last 2,000 |"
+        head = "| method | selection | final mean ± s.e. | median | runs > 0.1 | last 2,000 |"
         head += " " + " | ".join(REGIONS) + " |" if regions else ""
-        lines += [head, "|" + "---|" * (5 + (len(REGIONS) if regions else 0))]
+        lines += [head, "|" + "---|" * (6 + (len(REGIONS) if regions else 0))]
         for r in comp["rows"]:
             cells = [
                 r["method"],
                 r["selection"],
                 f"{r['final_mean']:.4g} ± {r['final_se']:.2g}",
                 f"{r['final_median']:.4g}",
+                f"{r['above_0.1']}/{r['n']}",
                 f"{r['last_2000_mean']:.4g}",
             ]
             if regions:
@@ -172,12 +178,17 @@ def markdown(t: dict) -> list[str]:
             lines.append("| " + " | ".join(cells) + " |")
         lines += [
             "",
-            "| method | challenger vs reference | median Δ final | p final | p last 2,000 |",
+            "Paired by seed; Δ = challenger − reference (negative: the challenger's errors "
+            "are lower).",
+            "",
+            "| method | challenger vs reference | median Δ final | p final | "
+            "median Δ last 2,000 | p last 2,000 |",
+            "|---|---|---|---|---|---|",
         ]
-        lines += ["|---|---|---|---|---|"]
         for x in comp["tests"]:
             lines.append(
                 f"| {x['method']} | {x['challenger']} vs {x['reference']} | "
-                f"{x['final_diff_median']:.3g} | {x['final_p']:.2g} | {x['last_2000_p']:.2g} |"
+                f"{x['final_diff_median']:.3g} | {x['final_p']:.2g} | "
+                f"{x['last_2000_diff_median']:.3g} | {x['last_2000_p']:.2g} |"
             )
     return lines

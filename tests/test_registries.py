@@ -61,8 +61,10 @@ def test_selection_contract(name):
     assert np.all((u >= 0) & (u <= 1))
     if module.BATCHED:
         assert m.selection is None
-    else:
+    elif hasattr(m.selection, "arm_counts"):  # the selections over training contexts
         assert np.asarray(m.selection.arm_counts).sum(axis=-1).tolist() == [20, 20]
+    else:
+        assert all(np.asarray(v).shape == (2,) for v in m.selection)
 
 
 @pytest.mark.parametrize("name", envs.ENV_NAMES)
