@@ -314,6 +314,64 @@ def active_selection(folder: Path, out: Path, stem: str) -> list[Path]:
     return _save(fig, out, stem)
 
 
+SELECTION_COLORS = {
+    "uniform": "tab:blue",
+    "round_robin": "tab:purple",
+    "active": "tab:green",
+    "continuous": "tab:red",
+}
+
+
+def selection_comparison(folder: Path, out: Path, stem: str, title: str) -> list[Path]:
+    """Issue 20: one column per learning method; top, the mean ± s.e. test error of
+    every context selection; bottom, the final error per test context (1-D contexts)
+    or the final errors' distribution (more)."""
+    manifest, runs = results.load_runs(folder)
+    ctx = results.load_npz(Path(folder) / "test_contexts.npz")["s"]
+    bases = sorted({m.partition("+")[0] for m, _ in runs})
+    fig, axes = plt.subplots(2, len(bases), figsize=(4.2 * len(bases), 5.4), squeeze=False)
+    for col, base in enumerate(bases):
+        top, bottom = axes[0, col], axes[1, col]
+        finals = []
+        for (method, _ue), arr in sorted(runs.items()):
+            name, _, chosen = method.partition("+")
+            if name != base:
+                continue
+            chosen = chosen or "uniform"
+            err, ep = arr["test_error"][0], arr["episodes"]
+            n, c = err.shape[0], SELECTION_COLORS.get(chosen)
+            m, se = err.mean(0), err.std(0, ddof=1) / np.sqrt(n)
+            label = chosen.replace("_", " ")
+            top.plot(ep, m, color=c, lw=1.2, label=label)
+            top.fill_between(ep, m - se, m + se, color=c, alpha=0.2, lw=0)
+            fe = arr["final_context_errors"][0]
+            if ctx.shape[1] == 1:
+                fm, fse = fe.mean(0), fe.std(0, ddof=1) / np.sqrt(n)
+                bottom.plot(ctx[:, 0], fm, color=c, lw=1.2, label=label)
+                bottom.fill_between(ctx[:, 0], fm - fse, fm + fse, color=c, alpha=0.2, lw=0)
+            else:
+                finals.append((label, err[:, -1], c))
+        if finals:  # M > 1: the final errors of the runs, sorted (a run's fate)
+            for label, f, c in finals:
+                bottom.plot(np.sort(f)[::-1], color=c, lw=1.2, label=label)
+            bottom.set_yscale("log")
+            bottom.set_xlabel("runs, sorted by final error")
+            bottom.set_ylabel("final test error")
+        else:
+            bottom.set_xlabel("test context s")
+            bottom.set_ylabel("final test error (mean ± s.e.)")
+        top.set_title(methods.label(base), fontsize=8)
+        top.set_xlabel("episodes")
+        top.set_ylabel("test error (mean ± s.e.)")
+        top.set_yscale("log")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3, lw=0.4, which="both")
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{title}\n{_scale_note(manifest)}", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out, stem)
+
+
 def _throw_rows(folder: Path, d: dict) -> tuple[list | None, str]:
     """Fig. 4(a)'s rows for ``render.render_fig4a`` and the title, or (None, reason)."""
     try:
@@ -464,13 +522,17 @@ FIGURES = (
     (
         "catapult_continuous",
         "manifest.json",
-        functools.partial(learning_curves, title="Catapult: context selection (Fig. 5's protocol)"),
+        functools.partial(
+            selection_comparison, title="Catapult: context selection (Fig. 5's protocol)"
+        ),
         "outlook_catapult_continuous_selection",
     ),
     (
         "rastrigin2d_continuous",
         "manifest.json",
-        functools.partial(learning_curves, title="Contextual Rastrigin, M = 2: context selection"),
+        functools.partial(
+            selection_comparison, title="Contextual Rastrigin, M = 2: context selection"
+        ),
         "outlook_rastrigin2d_continuous_selection",
     ),
 )

@@ -44,7 +44,7 @@ def rewards(asked):
 
 
 def snapshot(L):
-    leaves = jax.tree.leaves(L._state) + jax.tree.leaves(L._bandit)
+    leaves = jax.tree.leaves(L._state) + jax.tree.leaves(L._selection)
     return [np.asarray(x).copy() for x in leaves] + [
         L._i, L._asked, L._told, L._r.copy(), L._u.copy()
     ]  # fmt: skip

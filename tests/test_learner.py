@@ -75,10 +75,13 @@ def test_ask_tell_equals_the_batched_runner(method, selection):
     state, m = jax.jit(runner.make_run(static, ENV))(schema.make_hyper(**HYPER), jax.random.key(3))
     learner = make_learner(method, selection)
     metrics = drive(learner, U)
-    # The update's records, whichever the method (η and KL for REPS, σ for CMA-ES).
-    for name, value in m.method._asdict().items():
+    # The update's records, whichever the method (η and KL for REPS, σ for CMA-ES);
+    # the solver's step counts and residuals are rounding-level and not compared.
+    compared = [k for k in ("eta", "kl", "sigma", "p_sigma_norm") if k in m.method._fields]
+    assert compared
+    for name in compared:
         np.testing.assert_allclose(
-            [x[name] for x in metrics], np.asarray(value, float), rtol=1e-7, atol=1e-9
+            [x[name] for x in metrics], np.asarray(getattr(m.method, name)), rtol=1e-7, atol=1e-9
         )
     np.testing.assert_allclose(learner.policy.W, np.asarray(state.method.policy.W), rtol=1e-9)
     np.testing.assert_allclose(

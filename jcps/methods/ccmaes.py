@@ -76,7 +76,7 @@ def constants(n: int, M: int, N: int) -> Constants:
     k = np.arange(1, N + 1)
     w = np.where(k <= mu, np.log(mu + 0.5) - np.log(k), 0.0)
     w = w / w.sum()
-    mu_eff = 1.0 / np.sum(w**2)
+    mu_eff = float(1.0 / np.sum(w**2))
     c_1 = 2.0 / ((D + 1.3) ** 2 + mu_eff)
     c_mu = min(1.0 - c_1, 2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((D + 2.0) ** 2 + mu_eff))
     c_c = (4.0 + mu_eff / D) / (4.0 + D + 2.0 * mu_eff / D)
