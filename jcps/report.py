@@ -533,14 +533,17 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
     )
 
 
-def wilcoxon_tables(exp: Experiment) -> dict[str, list[dict]]:
-    """Fig. 3(b)'s test at the final episode, at chosen_at and over the last 2,000."""
+def wilcoxon_tables(
+    exp: Experiment, method: str = "acreps", baseline: str = "creps"
+) -> dict[str, list[dict]]:
+    """Fig. 3(b)'s test of ``method`` against ``baseline`` at every grid cell: at the
+    final episode, at chosen_at and over the last 2,000 episodes."""
     tables = {"final": [], "chosen_at": [], "last_2000": []}
-    for r in exp.method_rows("acreps"):
+    for r in exp.method_rows(method):
         other = next(
             (
                 c
-                for c in exp.method_rows("creps")
+                for c in exp.method_rows(baseline)
                 if c["update_every"] == r["update_every"] and all(c[k] == r[k] for k in exp.traced)
             ),
             None,
@@ -562,8 +565,8 @@ def wilcoxon_tables(exp: Experiment) -> dict[str, list[dict]]:
                     **{k: r[k] for k in exp.traced},
                     "p_value": p,
                     "result": mark(p, x, y),
-                    "acreps_median": float(np.median(x)),
-                    "creps_median": float(np.median(y)),
+                    f"{method}_median": float(np.median(x)),
+                    f"{baseline}_median": float(np.median(y)),
                     "episode": int(ep[-1] if name == "final" else ep[i])
                     if name != "last_2000"
                     else f"{int(ep[-1]) - LAST_WINDOW}-{int(ep[-1])}",

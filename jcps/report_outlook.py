@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jcps import methods, results
+from jcps import methods
 from jcps.report import (
     ALPHA,
     CONVERGED,
@@ -25,12 +25,11 @@ from jcps.report import (
     fmt,
     fmt_p,
     holm_worse,
-    mark,
     marks,
     not_tested,
     run_log_auc,
     wilcoxon,
-    window_mean,
+    wilcoxon_tables,
 )
 
 ENVS = ("rastrigin", "catapult")
@@ -41,43 +40,6 @@ FIGURE = "outlook"
 def _auc(exp: Experiment, row: dict, upto: int) -> np.ndarray:
     err, ep = exp.curve(row)
     return run_log_auc(err, ep, upto, exp.floor)
-
-
-def pair_tables(exp: Experiment, method: str, baseline: str) -> dict[str, list[dict]]:
-    """Fig. 3(b)'s three tests of ``method`` against ``baseline`` at every grid cell
-    (final episode, chosen_at, mean over the last 2,000 episodes)."""
-    tables = {"final": [], "chosen_at": [], "last_2000": []}
-    for r in exp.method_rows(method):
-        other = next(
-            (
-                c
-                for c in exp.method_rows(baseline)
-                if c["update_every"] == r["update_every"] and all(c[k] == r[k] for k in exp.traced)
-            ),
-            None,
-        )
-        if other is None:
-            continue
-        ea, ep = exp.curve(r)
-        eb, _ = exp.curve(other)
-        i = results.chosen_index(ep, exp.cfg["chosen_at"])
-        for name, (x, y) in {
-            "final": (ea[:, -1], eb[:, -1]),
-            "chosen_at": (ea[:, i], eb[:, i]),
-            "last_2000": (window_mean(ea, ep), window_mean(eb, ep)),
-        }.items():
-            p = wilcoxon(x, y)
-            tables[name].append(
-                {
-                    "update_every": r["update_every"],
-                    **{k: r[k] for k in exp.traced},
-                    "p_value": p,
-                    "result": mark(p, x, y),
-                    "median": float(np.median(x)),
-                    "baseline_median": float(np.median(y)),
-                }
-            )
-    return tables
 
 
 def _verdict_as_fast(p: float, diff: float) -> str:
@@ -150,7 +112,7 @@ def variant_claims(cma: Experiment) -> list[dict]:
         if pick is None or base is None:
             out.append(not_tested(FIGURE, key, paper, f"no {v} or ccmaes results"))
             continue
-        tables = pair_tables(cma, v, "ccmaes")
+        tables = wilcoxon_tables(cma, v, "ccmaes")
         x, y = _auc(cma, pick, cma.cfg["chosen_at"]), _auc(cma, base, cma.cfg["chosen_at"])
         p, diff = wilcoxon(x, y), float(np.median(x - y))
         worse = holm_worse(tables["final"])
@@ -202,7 +164,7 @@ def tables(root: Path) -> dict:
             continue
         cma = Experiment(folder)
         out[env] = {
-            "pairs": {v: pair_tables(cma, v, "ccmaes") for v in VARIANTS},
+            "pairs": {v: wilcoxon_tables(cma, v, "ccmaes") for v in VARIANTS},
             "selection": cma.rows,
         }
     return out

@@ -209,6 +209,35 @@ def test_report_statistics_agree_with_an_independent_recomputation():
         assert f"p = {stats.wilcoxon(act, rr).pvalue:.2g}" in long["test"]
 
 
+@pytest.mark.skipif(
+    not (PAPER / "catapult_continuous" / "manifest.json").exists(), reason="no results"
+)
+def test_the_outlook_sections_agree_with_a_recomputation():
+    """Issue 20's paired test and issue 19's cell marks, from the raw arrays."""
+    rep = report.build(PAPER)
+    tests = rep["tables"]["continuous_selection"]["catapult_continuous"]["tests"]
+    t = next(
+        x
+        for x in tests
+        if (x["method"], x["challenger"], x["reference"]) == ("creps", "continuous", "active")
+    )
+    c = np.load(PAPER / "catapult_continuous" / "creps+continuous__ue200.npz")["test_error"]
+    a = np.load(PAPER / "catapult_continuous" / "creps+active__ue200.npz")["test_error"]
+    x, y = c[0, :, -1].astype(float), a[0, :, -1].astype(float)  # as the report reads them
+    assert t["final_p"] == pytest.approx(stats.wilcoxon(x, y).pvalue, rel=1e-12)
+    assert t["final_diff_median"] == pytest.approx(float(np.median(x - y)))
+    claim = next(k for k in rep["claims"] if k["id"] == "continuous_catapult_creps")
+    assert claim["verdict"] in (report.REPRODUCED, report.NOT_REPRODUCED)
+    pairs = rep["tables"]["outlook"]["catapult"]["pairs"]["accmaes"]["final"]
+    for row in pairs:
+        arr = np.load(PAPER / "catapult_cmaes" / f"accmaes__ue{row['update_every']}.npz")
+        base = np.load(PAPER / "catapult_cmaes" / f"ccmaes__ue{row['update_every']}.npz")
+        j = int(np.flatnonzero(arr["sigma0"] == row["sigma0"])[0])
+        x, y = arr["test_error"][j, :, -1], base["test_error"][j, :, -1]
+        p = stats.wilcoxon(x.astype(float), y.astype(float)).pvalue
+        assert row["p_value"] == pytest.approx(p, rel=1e-12)
+
+
 def test_report_does_not_import_jax():
     code = "import sys, jcps.report; assert 'jax' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
