@@ -61,6 +61,7 @@ def drive(learner, n_updates):
         ("creps", "active"),
         ("ccmaes", "uniform"),
         ("accmaes", "uniform"),
+        ("creps", "continuous"),
     ],
 )
 def test_ask_tell_equals_the_batched_runner(method, selection):
