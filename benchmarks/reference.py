@@ -22,12 +22,68 @@ from tests.oracles import (
     weighted_fit,
 )
 
-__all__ = ["acreps_loop", "ccmaes_loop", "creps_loop", "quadratic_features", "rastrigin_reward"]
+__all__ = [
+    "acreps_loop",
+    "catapult_reward",
+    "ccmaes_loop",
+    "creps_loop",
+    "nystroem_features",
+    "quadratic_features",
+    "rastrigin_reward",
+]
 
 
 def quadratic_features(s):
     """[1, s, s²] for a 1-D normalised context."""
     return np.array([1.0, s, s * s])
+
+
+def nystroem_features(n_components=10, gamma=10.0):
+    """φ(u) = [1, k(u, c) K_cc^{-1/2}] on 1-D normalised contexts with evenly spaced
+    landmarks (SPEC §1; eigenvalues below 1e-12 of the largest dropped)."""
+    c = np.linspace(0.0, 1.0, n_components)
+    evals, evecs = np.linalg.eigh(np.exp(-gamma * (c[:, None] - c[None, :]) ** 2))
+    keep = evals > 1e-12 * evals.max()
+    inv_sqrt = (evecs[:, keep] / np.sqrt(evals[keep])) @ evecs[:, keep].T
+    return lambda u: np.concatenate([[1.0], np.exp(-gamma * (u - c) ** 2) @ inv_sqrt])
+
+
+CATAPULT_TERRAIN = np.array(
+    [[0, 0], [2, -0.5], [3, 0.5], [4, 0.25], [5, 2.5], [7, 0], [10, 0.5], [15, 0]], dtype=float
+)
+
+
+_X0 = CATAPULT_TERRAIN[:, 0]
+_Y0 = CATAPULT_TERRAIN[:, 1]
+_X1 = np.append(_X0[1:], np.inf)  # flat ground beyond the terrain's last point
+_SLOPE = np.append(np.diff(_Y0) / np.diff(_X0), 0.0)
+
+
+def catapult_reward(s, a, velocity_penalty=0.5, g=9.8):
+    """r = −|s − x_h| − 0.5 v: where the shot (θ, v) meets the piecewise-linear terrain,
+    in NumPy over all segments at once (each segment's quadratic, cancellation-free
+    roots; SPEC §7.2)."""
+    theta = np.clip(a[0], 0.0, np.pi / 2)
+    v = np.clip(a[1], 5.0, 10.0)
+    cos = max(np.cos(theta), 1e-12)
+    c, tan = g / (2 * v**2 * cos**2), np.sin(theta) / cos
+    B, C0 = _SLOPE - tan, _Y0 - _SLOPE * _X0  # c x² + B x + C0 = 0 per segment
+    disc = B * B - 4 * c * C0
+    q = -0.5 * (B + np.copysign(np.sqrt(np.maximum(disc, 0.0)), B))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        roots = np.stack([q / c, np.where(q != 0, C0 / q, np.inf)])
+    eps = 1e-9 * (1 + np.abs(roots))
+    ok = (disc >= 0) & (roots > _X0 - eps) & (roots <= _X1 + eps) & (roots > 1e-9)
+    x_hit = np.min(np.where(ok, roots, np.inf))
+    x_hit = max(x_hit, 0.0) if np.isfinite(x_hit) else 0.0
+    return -abs(float(np.ravel(s)[0]) - x_hit) - velocity_penalty * v
+
+
+def _initial_policy(features, initial_mean, sigma0):
+    mean0 = np.asarray(initial_mean, dtype=float)
+    W = np.zeros((len(mean0), len(features(0.5))))
+    W[:, 0] = mean0
+    return W, np.eye(len(mean0)) * sigma0**2
 
 
 def creps_loop(
@@ -41,18 +97,22 @@ def creps_loop(
     sigma0=1.0,
     context_box=(-5.0, 5.0),
     action_box=(-5.0, 5.0),
+    features=quadratic_features,
+    initial_mean=(0.0,),
 ):
-    """C-REPS on a 1-D-context, 1-D-action task, one episode at a time (the baseline).
+    """C-REPS on a 1-D-context task, one episode at a time (the baseline).
 
-    ``reward(s, a)`` is a plain Python/NumPy function. Returns the final (W, Σ).
+    ``reward(s, a)`` is a plain Python/NumPy function, ``features(u)`` the context
+    features of a normalised context, ``initial_mean`` the policy's first mean [N].
+    Returns the final (W, Σ).
     """
     lo, hi = context_box
-    W = np.zeros((1, 3))
-    Sigma = np.eye(1) * sigma0**2
+    W, Sigma = _initial_policy(features, initial_mean, sigma0)
+    n = W.shape[0]
     buffer: deque = deque(maxlen=n_samples_per_update)
     for episode in range(1, n_episodes + 1):
         s = rng.uniform(lo, hi)
-        phi = quadratic_features((s - lo) / (hi - lo))
+        phi = features((s - lo) / (hi - lo))
         a = np.clip(rng.multivariate_normal(W @ phi, Sigma), *action_box)
         buffer.append((phi, a, reward(s, a)))
         if episode % update_every == 0:
@@ -61,7 +121,7 @@ def creps_loop(
             R = np.array([b[2] for b in buffer])
             _, _, d, _ = solve_creps_dual(R, P, epsilon)
             W, Sigma = weighted_fit(P, T, d, ridge, P @ W.T)
-            Sigma += 1e-12 * np.eye(1)
+            Sigma += 1e-12 * np.eye(n)
     return W, Sigma
 
 
@@ -79,21 +139,23 @@ def acreps_loop(
     svr_max_samples=5000,
     context_box=(-5.0, 5.0),
     action_box=(-5.0, 5.0),
+    features=quadratic_features,
+    initial_mean=(0.0,),
 ):
-    """aC-REPS on a 1-D-context, 1-D-action task, one episode at a time (the baseline):
+    """aC-REPS on a 1-D-context task, one episode at a time (the baseline):
     NumPy SOR for PUBSVE on new samples + support vectors, sklearn's SVR on the history
     (subsampled), the softmax draw without replacement, then C-REPS. Returns (W, Σ)."""
     from sklearn.svm import SVR
 
     lo, hi = context_box
-    W = np.zeros((1, 3))
-    Sigma = np.eye(1) * sigma0**2
+    W, Sigma = _initial_policy(features, initial_mean, sigma0)
+    n = W.shape[0]
     S, P, T, R = [], [], [], []
     sv_s, sv_r, sv_lam = np.zeros((0, 1)), np.zeros(0), np.zeros(0)
     for episode in range(1, n_episodes + 1):
         s = rng.uniform(lo, hi)
         u = (s - lo) / (hi - lo)
-        phi = quadratic_features(u)
+        phi = features(u)
         a = np.clip(rng.multivariate_normal(W @ phi, Sigma), *action_box)
         S.append([u]), P.append(phi), T.append(a), R.append(reward(s, a))
         if episode % update_every:
@@ -121,7 +183,7 @@ def acreps_loop(
         Pt, Tt, Rt = np.array(P)[idx], np.array(T)[idx], r_all[idx]
         _, _, w, _ = solve_creps_dual(Rt, Pt, epsilon)
         W, Sigma = weighted_fit(Pt, Tt, w, ridge, Pt @ W.T)
-        Sigma += 1e-12 * np.eye(1)
+        Sigma += 1e-12 * np.eye(n)
     return W, Sigma
 
 

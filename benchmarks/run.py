@@ -21,23 +21,30 @@ from jcps import envs, kernels, runner, schema
 from jcps.features import FeatureSpec
 
 
-def bench_reference(n_episodes: int, update_every: int, method: str = "creps") -> dict:
-    """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style)."""
-    env = envs.make("rastrigin")
+def bench_reference(
+    n_episodes: int, update_every: int, method: str = "creps", env_name: str = "rastrigin"
+) -> dict:
+    """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style),
+    on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's)."""
     rng = np.random.default_rng(0)
     loop = {
         "creps": reference.creps_loop,
         "acreps": reference.acreps_loop,
         "ccmaes": reference.ccmaes_loop,
     }[method]
+    if env_name == "rastrigin":
+        env = envs.make("rastrigin")
+        task = dict(reward=lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a))
+    else:  # the catapult's boxes, initial mean and features (bench_jcps's)
+        task = dict(
+            reward=lambda s, a: reference.catapult_reward(np.array([s]), a),
+            context_box=(2.0, 10.0),
+            action_box=(np.array([0.0, 5.0]), np.array([np.pi / 2, 10.0])),
+            features=reference.nystroem_features(10, 10.0),
+            initial_mean=(np.pi / 4, 7.5),
+        )
     t0 = time.perf_counter()
-    loop(
-        lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a),
-        n_episodes,
-        update_every,
-        epsilon=1.0,
-        rng=rng,
-    )
+    loop(n_episodes=n_episodes, update_every=update_every, epsilon=1.0, rng=rng, **task)
     dt = time.perf_counter() - t0
     return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
 
@@ -293,6 +300,25 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:12} {row['episodes_per_s']:>12,.0f} episodes/s   {slow:5.2f}x the batched time"
         )
     rows["context_selection"] = selection
+    # The catapult: the same two loops against jcps, side by side (N = 2 actions,
+    # Nyström features, a NumPy reward transcribed from jcps's and tested equal).
+    catapult = {}
+    for method in ("creps", "acreps"):
+        ref = bench_reference(args.ref_episodes, args.update_every, method, "catapult")
+        n_ours = args.ref_episodes if method == "acreps" else args.episodes
+        ours = bench_jcps(args.runs, n_ours, args.update_every, method, "catapult")
+        catapult[method] = {
+            "reference": ref,
+            "jcps": ours,
+            "ratio": ours["episodes_per_s"] / ref["episodes_per_s"],
+        }
+    print(f"\ncatapult, update every {args.update_every}, eps = 1: jcps vs the NumPy loop")
+    for method, row in catapult.items():
+        print(
+            f"{method:8} reference {row['reference']['episodes_per_s']:>10,.0f} episodes/s, "
+            f"jcps {row['jcps']['episodes_per_s']:>12,.0f}: {row['ratio']:,.0f}x"
+        )
+    rows["catapult"] = catapult
     rows["arm"] = bench_arm((4096, 16384, 65536) if device.platform == "gpu" else (256,))
     a = rows["arm"]
     print(

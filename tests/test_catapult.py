@@ -66,3 +66,16 @@ def test_bad_input():
     r = jax.jit(catapult.reward)(jnp.array([4.0]), jnp.array([jnp.inf, 7.0]))
     assert float(r) == catapult.PENALTY
     assert catapult.PENALTY < -(15 + 10 * 0.5)
+
+
+def test_the_benchmark_baseline_computes_the_same_reward():
+    """``make bench``'s NumPy loop on the catapult must do jcps's task: its reward
+    (benchmarks/reference.py) equals the JAX one on random shots, to rounding."""
+    from benchmarks import reference as baseline
+
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        s = rng.uniform(2, 10)
+        a = np.array([rng.uniform(-0.2, 1.8), rng.uniform(4, 11)])
+        r = float(catapult.reward(jnp.array([s]), jnp.asarray(a)))
+        assert baseline.catapult_reward(np.array([s]), a) == pytest.approx(r, abs=1e-12)
