@@ -43,9 +43,14 @@ def _auc(exp: Experiment, row: dict, upto: int) -> np.ndarray:
 
 
 def _verdict_as_fast(p: float, diff: float) -> str:
-    """ "At least as fast": reproduced unless C-CMA-ES's per-run log-area is
-    significantly larger (paired Wilcoxon p < 0.05 with median difference > 0)."""
-    return NOT_REPRODUCED if p < ALPHA and diff > 0 else REPRODUCED
+    """ "At least as fast", on the per-run log-area up to chosen_at (paired Wilcoxon;
+    there is no equivalence margin): reproduced if C-CMA-ES's is significantly lower,
+    or not significantly different with a median paired difference ≤ 0; partly if not
+    significantly different but its median is worse; not reproduced if significantly
+    larger."""
+    if p < ALPHA:
+        return REPRODUCED if diff < 0 else NOT_REPRODUCED
+    return REPRODUCED if diff <= 0 else PARTLY
 
 
 def _verdict_variant(p: float, diff: float, worse_after_holm: int) -> str:
@@ -80,7 +85,8 @@ def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
     stat = (
         f"median per-run log10-area up to {upto:,}: C-CMA-ES {np.median(x):.3g}, C-REPS "
         f"{np.median(y):.3g} (median paired difference {diff:.3g}); final medians "
-        f"{np.median(ea[:, -1]):.3g} vs {np.median(ec[:, -1]):.3g}"
+        f"{np.median(np.maximum(ea[:, -1], cma.floor)):.3g} vs "
+        f"{np.median(np.maximum(ec[:, -1], reps.floor)):.3g} (floored at the rounding level)"
     )
     if env == "rastrigin":
         at_a = first_below(np.median(ea, 0), ep_a, CONVERGED)
@@ -107,7 +113,10 @@ def variant_claims(cma: Experiment) -> list[dict]:
     base = cma.best("ccmaes")
     for v in VARIANTS:
         key = f"outlook_{env}_{v}_vs_ccmaes"
-        paper = f"{methods.label(v)} reaches lower errors than C-CMA-ES on the {env}"
+        paper = (
+            f"{methods.label(v)} learns faster than C-CMA-ES on the {env} (log-area up to "
+            "chosen_at) and is nowhere worse at the final episode"
+        )
         pick = cma.best(v)
         if pick is None or base is None:
             out.append(not_tested(FIGURE, key, paper, f"no {v} or ccmaes results"))

@@ -51,12 +51,14 @@ def comparison(folder: Path) -> dict | None:
         return None
     manifest, runs = results.load_runs(folder)
     catapult = manifest["config"]["env"] == "catapult"
+    # Errors below the floor are float32 rounding: tests must not read them as results.
+    floor = manifest["error_floor"]
     by = {}  # (base, selection) -> arrays of grid point 0
     for (name, _), arr in runs.items():
         by[_selection(name)] = arr
     rows, tests = [], []
     for (base, chosen), arr in sorted(by.items()):
-        err, ep = arr["test_error"][0], arr["episodes"]
+        err, ep = np.maximum(arr["test_error"][0], floor), arr["episodes"]
         final = err[:, -1]
         row = {
             "method": base,
@@ -76,7 +78,8 @@ def comparison(folder: Path) -> dict | None:
         for a, b in PAIRS:
             if (base, a) not in by or (base, b) not in by:
                 continue
-            xa, xb = by[(base, a)]["test_error"][0], by[(base, b)]["test_error"][0]
+            xa = np.maximum(by[(base, a)]["test_error"][0], floor)
+            xb = np.maximum(by[(base, b)]["test_error"][0], floor)
             x, y = xa[:, -1], xb[:, -1]
             ep = by[(base, a)]["episodes"]
             test = {
@@ -84,6 +87,7 @@ def comparison(folder: Path) -> dict | None:
                 "challenger": a,
                 "reference": b,
                 "final_diff_median": float(np.median(x - y)),
+                "final_diff_mean": float(np.mean(x - y)),
                 "final_p": wilcoxon(x, y),
                 "last_2000_diff_median": float(
                     np.median(window_mean(xa, ep) - window_mean(xb, ep))
@@ -104,9 +108,11 @@ def comparison(folder: Path) -> dict | None:
 
 
 def _verdict_gain(p: float, diff: float) -> str:
-    """Reproduced if the continuous selection's final errors are significantly lower
-    than D-UCB's (paired Wilcoxon p < 0.05, median difference < 0); otherwise "not
-    reproduced", which with p ≥ 0.05 means no detectable difference."""
+    """Errors below the results' floor (float32 rounding) are clipped to it first.
+    Reproduced if the continuous selection's final errors are significantly lower
+    than D-UCB's (paired Wilcoxon p < 0.05, in the direction of the median paired
+    difference, or of the mean where the median is 0); otherwise "not reproduced":
+    with p ≥ 0.05 no detectable difference, with p < 0.05 significantly worse."""
     return REPRODUCED if p < ALPHA and diff < 0 else NOT_REPRODUCED
 
 
@@ -129,8 +135,9 @@ def claims(root: Path) -> list[dict]:
             c, a = rows["continuous"], rows["active"]
             stat = (
                 f"final error {c['final_mean']:.4g} ± {c['final_se']:.2g} (continuous) vs "
-                f"{a['final_mean']:.4g} ± {a['final_se']:.2g} (D-UCB), mean ± s.e.; median "
-                f"paired difference {t['final_diff_median']:.3g}"
+                f"{a['final_mean']:.4g} ± {a['final_se']:.2g} (D-UCB), mean ± s.e.; paired "
+                f"difference median {t['final_diff_median']:.3g}, mean {t['final_diff_mean']:.3g}; "
+                f"runs above 0.1: {c['above_0.1']} vs {a['above_0.1']} of {c['n']}"
             )
             out.append(
                 claim(
@@ -142,7 +149,7 @@ def claims(root: Path) -> list[dict]:
                     t["n"],
                     f"{t['method']}+continuous vs {t['method']}+active",
                     folder,
-                    _verdict_gain(t["final_p"], t["final_diff_median"]),
+                    _verdict_gain(t["final_p"], t["final_diff_median"] or t["final_diff_mean"]),
                     _verdict_gain.__doc__,
                     pairs=t["n"],
                 )

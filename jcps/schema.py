@@ -315,9 +315,10 @@ class Static:
                 f"unknown context_selection {self.context_selection!r}; "
                 f"choose one of {selection.NAMES}"
             )
-        check = getattr(selection.get(self.context_selection), "check", None)
-        if check is not None:
-            check(self)
+        for module in (methods.get(self.method), selection.get(self.context_selection)):
+            check = getattr(module, "check", None)  # settings the module cannot use
+            if check is not None:
+                check(self)
         if self.dtype not in (None, "float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         M = self.features.n_context_dims

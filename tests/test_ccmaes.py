@@ -7,7 +7,7 @@ import numpy as np
 import oracles
 import pytest
 
-from jcps import envs, episodes, runner, schema
+from jcps import envs, episodes, features, runner, schema
 from jcps.features import FeatureSpec
 from jcps.methods import accmaes, ccmaes
 
@@ -28,7 +28,7 @@ def _problem(key, n=2, M=1, N=20, p_scale=0.1, g=3):
     p_sigma = p_scale * jax.random.normal(k[2], (n,))
     p_c = 0.1 * jax.random.normal(k[3], (n,))
     u = jax.random.uniform(k[4], (N, M))
-    phi = jax.vmap(lambda x: jnp.concatenate([jnp.ones(1), x, x**2]))(u)
+    phi = jax.vmap(lambda x: features.apply(spec, None, x))(u)
     # θ near the policy's mean: the mean moves little (h_σ = 1 unless p_σ is large)
     theta = phi @ W.T + 0.05 * jax.random.normal(k[5], (N, n))
     R = -jnp.sum(theta**2, axis=1) + jnp.sum(u, axis=1) + 0.1 * jax.random.normal(k[6], (N,))
@@ -48,7 +48,7 @@ def _problem(key, n=2, M=1, N=20, p_scale=0.1, g=3):
 def _reference(static, batch, state, ridge):
     h, task = batch.history, batch.task
     s_raw = np.asarray(episodes.raw(task, h.s))
-    phi = np.array([[1.0, u[0], u[0] ** 2] for u in np.asarray(h.s)])
+    phi = np.asarray(jax.vmap(lambda x: features.apply(static.features, None, x))(h.s))
     ref_state = dict(
         W=np.asarray(state.policy.W),
         C=np.asarray(state.C),
@@ -58,7 +58,7 @@ def _reference(static, batch, state, ridge):
         g=int(state.g),
     )
     return oracles.ccmaes_update(
-        ref_state, s_raw, phi, np.asarray(h.theta), np.asarray(h.r), ridge, 1
+        ref_state, s_raw, phi, np.asarray(h.theta), np.asarray(h.r), ridge, s_raw.shape[1]
     )
 
 
@@ -86,6 +86,19 @@ def test_update_equals_the_numpy_transcription(p_scale, h_sigma, capped):
             np.asarray(new.policy.Sigma), ref["var"] * ref["C"], rtol=RTOL, atol=1e-12
         )
         assert int(new.g) == ref["g"] and not bool(info.update_failed)
+
+
+@pytest.mark.parametrize(("M", "N"), [(2, 21), (3, 9)])
+def test_more_context_dims_and_odd_N_equal_the_transcription(M, N):
+    """The cross terms of the baseline, log(M + 1) in d_σ and μ = ⌊N/2⌋ for odd N."""
+    hyper = schema.make_hyper(ridge=1e-4)
+    static, batch, state = _problem(jax.random.key(11), M=M, N=N)
+    new, info = jax.jit(ccmaes.update, static_argnums=0)(static, hyper, state, batch, None)
+    ref, ref_h = _reference(static, batch, state, 1e-4)
+    assert float(info.h_sigma) == ref_h
+    for name in ("C", "var", "p_sigma", "p_c"):
+        np.testing.assert_allclose(np.asarray(getattr(new, name)), ref[name], rtol=RTOL, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(new.policy.W), ref["W"], rtol=RTOL, atol=1e-12)
 
 
 def test_constants_follow_the_spec():
@@ -162,3 +175,11 @@ def test_accmaes_variants_reach_the_rastrigin_optimum_too():
         )
         assert np.median(np.asarray(m.test_error)[:, -1]) < 1.0, method
     assert accmaes.needs_upper(static)
+
+
+def test_one_sample_per_update_is_refused():
+    """μ = ⌊N/2⌋ = 0 would weigh nothing: N = update_every ≥ 2."""
+    with pytest.raises(ValueError, match="update_every must be >= 2"):
+        schema.make_static(
+            FeatureSpec("quadratic", 1), n_updates=2, update_every=1, method="ccmaes"
+        )

@@ -66,13 +66,12 @@ def test_observe_discounts_and_stores_the_progress_beyond_the_upper_boundary():
         ref = max(0.0, float(r) - float(pubsve.predict(upper, u[None])[0]))
         np.testing.assert_allclose(float(rho), ref, rtol=1e-12, atol=1e-15)
         rhos.append(ref)
-    ages = (10 - np.arange(11)) % 8  # slot of episode j holds the newest j mod 8
     w = np.zeros(8)
     for j in range(3, 11):
         w[j % 8] = 0.9 ** (10 - j)
     np.testing.assert_allclose(np.asarray(state.weight), w, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(state.rho)[[j % 8 for j in range(3, 11)]], rhos[3:])
-    assert int(state.t) == 11 and ages.shape == (11,)
+    assert int(state.t) == 11
     # A non-finite reward stores ρ = 0 and still counts as an episode.
     state, rho = continuous.observe(static, hyper, state, -1, jnp.array([0.5]), jnp.nan, upper)
     assert float(rho) == 0.0 and int(state.t) == 12
@@ -81,7 +80,9 @@ def test_observe_discounts_and_stores_the_progress_beyond_the_upper_boundary():
 @pytest.mark.parametrize("M", [1, 2])
 def test_without_progress_the_choices_cover_the_box(M):
     """ρ ≡ 0 (no fitted V̂): the bound is the exploration bonus alone, which sends the
-    contexts to where the soft counts are lowest: every cell of a grid gets its share."""
+    contexts to where the soft counts are lowest: every cell of a grid gets its share,
+    more evenly than independent uniform draws would (χ² over the cells: uniform draws
+    stay below 4 on 10 cells in 9 % of cases and below 8 on 25 cells in under 0.1 %)."""
     static = _static(M=M, continuous_candidates=256)
     hyper = schema.make_hyper(continuous_width=50.0)
     empty = pubsve.empty(4, M)
@@ -102,6 +103,23 @@ def test_without_progress_the_choices_cover_the_box(M):
     expected = n / bins**M
     assert counts.min() >= 0.5 * expected, counts
     assert counts.max() <= 2.0 * expected, counts
+    chi2 = float(np.sum((counts - expected) ** 2 / expected))
+    assert chi2 < (4.0 if M == 1 else 8.0), (chi2, counts)
+
+
+@pytest.mark.parametrize("s", [0.0, 0.03, 0.5, 0.97, 1.0])
+def test_box_mass_is_the_kernels_integral_over_the_box(s):
+    """m(s) = ∫_[0,1] k(s, x) dx / ∫_[0,1] k(½, x) dx, by quadrature (independent of the
+    erf form the module and the oracle share)."""
+    from scipy.integrate import quad
+
+    w = 50.0
+
+    def mass(c):
+        return quad(lambda x: np.exp(-w * (c - x) ** 2), 0.0, 1.0, epsabs=1e-13)[0]
+
+    got = float(continuous.box_mass(w, jnp.array([[s]]))[0])
+    np.testing.assert_allclose(got, mass(s) / mass(0.5), rtol=1e-9)
 
 
 def test_a_run_stays_in_the_box_and_vmap_equals_the_loop():

@@ -10,7 +10,8 @@ evosax's shape), read by the runner and the ask/tell learner alike:
   scalars, recorded per update in the metrics;
 - ``needs_upper(static) -> bool``: whether the run must fit PUBSVE's V̂ for it;
 - ``numerics(static) -> dict``: the solver versions and settings its arrays depend
-  on beyond the experiment file (part of every sweep configuration's hash).
+  on beyond the experiment file (part of every sweep configuration's hash);
+- optionally ``check(static)``: raise ValueError for settings it cannot use.
 
 A new method is one module plus one line here. The registry imports a module only
 when it is asked for (figures and reports read the labels without JAX).

@@ -42,6 +42,9 @@ class Info(NamedTuple):
     svr_kkt: Float[Array, ""]
 
 
+check = ccmaes.check
+
+
 def needs_upper(static: Static) -> bool:
     return True
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 from functools import partial
 
 from jcps.methods import accmaes
-from jcps.methods.accmaes import Info, State, init, needs_upper, numerics
+from jcps.methods.accmaes import Info, State, check, init, needs_upper, numerics
 
-__all__ = ["Info", "State", "init", "needs_upper", "numerics", "update"]
+__all__ = ["Info", "State", "check", "init", "needs_upper", "numerics", "update"]
 
 update = partial(accmaes.update, draw=True)

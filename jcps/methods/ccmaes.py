@@ -87,6 +87,15 @@ def constants(n: int, M: int, N: int) -> Constants:
     return Constants(w, float(mu_eff), c_1, c_mu, c_c, c_sigma, d_sigma, chi_n)
 
 
+def check(static: Static) -> None:
+    """μ = ⌊N/2⌋ ≥ 1: N = update_every must be at least 2."""
+    if static.update_every < 2:
+        raise ValueError(
+            f"C-CMA-ES ranks the best half of N = update_every samples: update_every "
+            f"must be >= 2, got {static.update_every}"
+        )
+
+
 def needs_upper(static: Static) -> bool:
     return False
 

@@ -16,7 +16,8 @@ without it a uniform history looks sparser at the edges, which then get over-sam
 and the next context is the candidate of largest UCB among ``n_candidates`` drawn
 uniformly from the box for this episode. It is D-UCB with arms that are everywhere:
 with one arm per training context and a kernel that is 1 at its own arm and 0 at
-the others, N, X and the bound are the bandit's. The model remembers the last
+the others, N, X and the bound are the bandit's (for arms inside the box; m(s)
+doubles the soft count of an arm on its edge). The model remembers the last
 ``memory`` episodes (a ring buffer; with γ = 0.99 an episode 1,000 back weighs 4e-5).
 Fixed shapes, pure functions, vmappable.
 """
