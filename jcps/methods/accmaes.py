@@ -55,7 +55,8 @@ def numerics(static: Static) -> dict:
 
 def init(static: Static, hyper: Hyper, task: Task) -> State:
     reservoir = acreps.init(static, hyper, task)
-    return State(*ccmaes.init(static, hyper, task), reservoir.svr_index, reservoir.svr_beta)
+    cma = ccmaes.init(static, hyper, task)._asdict()
+    return State(**cma, svr_index=reservoir.svr_index, svr_beta=reservoir.svr_beta)
 
 
 def update(static: Static, hyper: Hyper, state: State, batch: Batch, key, draw: bool = DRAW):
@@ -70,6 +71,7 @@ def update(static: Static, hyper: Hyper, state: State, batch: Batch, key, draw: 
     else:
         idx = batch.history.n - N + jnp.arange(N, dtype=jnp.int32)
         mask = hist_ok[idx]
-    cma = ccmaes.State(*state[:6])
+    # C-CMA-ES's fields by name: the state is C-CMA-ES's plus the SVR's reservoir.
+    cma = ccmaes.State(**{k: getattr(state, k) for k in ccmaes.State._fields})
     cma, info = ccmaes.cma_update(static, hyper, cma, batch, idx, mask, r_bar[idx])
-    return State(*cma, index, beta), Info(*info, svr_kkt=kkt)
+    return State(**cma._asdict(), svr_index=index, svr_beta=beta), Info(*info, svr_kkt=kkt)
