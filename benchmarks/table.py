@@ -49,24 +49,32 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
                     episodes_per_s=c["episodes_per_s"],
                     reference_episodes_per_s=ref,
                     reference_s=episodes / ref,
+                    planned_bytes=c.get("memory_planned_bytes"),
+                    peak_bytes=c.get("peak_bytes_in_use"),
                 )
             )
     return out
 
 
-def markdown(table: list[dict], benches: dict[str, dict]) -> str:
+def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = None) -> str:
     lines = [
         "| experiment | configuration | device | runs | episodes | compile s | run s "
-        "| episodes/s | reference episodes/s | speed-up | reference would take |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| episodes/s | reference episodes/s | speed-up | reference would take "
+        "| planned MiB | peak GiB so far |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+
+    def mib(b, unit=2**20, fmt="{:,.0f}"):
+        return "" if b is None else fmt.format(b / unit)
+
     for r in table:
         lines.append(
             f"| {r['experiment']} | {r['configuration']} | {r['device']} | {r['runs']} "
             f"| {r['episodes']:,.0f} | {r['compile_s']:.1f} | {r['run_s']:.1f} "
             f"| {r['episodes_per_s']:,.0f} | {r['reference_episodes_per_s']:,.0f} "
             f"| {r['episodes_per_s'] / r['reference_episodes_per_s']:,.0f}x "
-            f"| {r['reference_s'] / 3600:,.1f} h |"
+            f"| {r['reference_s'] / 3600:,.1f} h | {mib(r['planned_bytes'])} "
+            f"| {mib(r['peak_bytes'], 2**30, '{:.2f}')} |"
         )
     by_exp: dict[str, list[dict]] = {}
     for r in table:
@@ -84,6 +92,15 @@ def markdown(table: list[dict], benches: dict[str, dict]) -> str:
         total += w + t
         lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} |")
     lines.append(f"| **all** | {len(table)} | | | | **{total:.0f}** |")
+    if timing:
+        per = ", ".join(f"{k} {v:.0f} s" for k, v in timing["experiments_s"].items())
+        lines += [
+            "",
+            f"`python -m jcps.reproduce` wall time {timing['wall_s']:.0f} s: set-up and "
+            f"compile submission {timing['set_up_s']:.0f} s; experiments ({per}); figures "
+            f"{timing['figures_s']:.0f} s; report {timing['report_s']:.0f} s "
+            "(`reproduce_timing.json`; Python's and JAX's start-up not included).",
+        ]
     for platform, bench in benches.items():
         lines += [
             "",
@@ -106,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     benches = {"gpu": json.loads(bench_path.read_text())}
     if cpu_path.exists():
         benches["cpu"] = json.loads(cpu_path.read_text())
-    text = markdown(rows(results, benches), benches)
+    timing_path = results / "reproduce_timing.json"
+    timing = json.loads(timing_path.read_text()) if timing_path.exists() else None
+    text = markdown(rows(results, benches), benches, timing)
     out = bench_path.with_name("paper_table.md")
     out.write_text(text)
     print(text)

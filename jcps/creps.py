@@ -15,9 +15,12 @@ of its span, R by its least-squares residual on ψ, standardised. That makes one
 budget fit every reward scale (1e-3 … 1e4) and keeps float32 accurate once a
 converging policy's rewards are almost explained by the context. Then damped
 Newton on (t, ν') with η = η_min + exp(t): the small (F + 1)² Hessian is made
-positive definite by taking absolute eigenvalues, and the step is the first of a
-fixed set of halvings that satisfies Armijo's rule. A fixed number of iterations
-and of step sizes: no data-dependent loop, so it vmaps without stragglers.
+positive definite by taking absolute eigenvalues, and the step is the best of a
+fixed set of (step size, damping) trials that satisfies Armijo's rule; in Newton's
+quadratic phase the full step. η starts at 1/√(2ε), its optimum for normal
+residuals. It stops once the Newton decrement is at rounding level, after at most
+``n_iter`` iterations: under ``vmap`` every run stops at its own iteration (results
+do not depend on the batch), and a batch costs its slowest run.
 
 Example:
     >>> import jax, jax.numpy as jnp
@@ -42,8 +45,13 @@ from jcps.kernels import full_precision
 # Bumped when a change of code alters the solver's results; part of every sweep
 # configuration's hash, so that ``--resume`` reruns it instead of mixing.
 # 2: damped Newton (version 1 stalled where the weights collapse); 3: centred features.
-VERSION = 3
-ETA_START = 1.0  # in standardised reward units
+# 4: stops once converged (at most the budget) and starts η near its optimum.
+VERSION = 4
+# Converged once the Newton decrement δ² is below eps^TOL_DECREMENT of the dtype
+# (float32 1.2e-7, float64 2.2e-16): the last, full step then leaves ~δ⁴.
+TOL_DECREMENT = 1.0
+# Below this decrement (|δ| < 0.1) Newton's full step is taken without the line search.
+QUADRATIC_PHASE = 1e-2
 N_LINESEARCH = 12  # step sizes 1, 1/2, ..., 2^-11
 # Damping of the Newton system, relative to the largest curvature: every iteration
 # tries each (step size, damping) pair at once and keeps the best that satisfies
@@ -59,7 +67,7 @@ class DualSolution(NamedTuple):
 
 class DualInfo(NamedTuple):
     residual: Float[Array, ""]  # KKT residual of the standardised dual
-    n_iter: Float[Array, ""]  # Newton iterations that still moved the point
+    n_iter: Float[Array, ""]  # Newton iterations taken (≤ the budget)
     kl: Float[Array, ""]  # Σ d_i log(n d_i), the sample KL; ≈ ε unless η at its bound
     dual_value: Float[Array, ""]  # g(η, ν) in the rewards' units
     eta_at_bound: Bool[Array, ""]
@@ -92,7 +100,7 @@ def solve_dual(
     eta_min=1e-8,
     n_iter: int = 20,
 ) -> tuple[DualSolution, DualInfo]:
-    """Minimise the C-REPS dual with a fixed budget of ``n_iter`` Newton steps.
+    """Minimise the C-REPS dual with at most ``n_iter`` Newton steps.
 
     Args:
         R: rewards of the training samples.
@@ -100,14 +108,14 @@ def solve_dual(
         mask: which samples are in the training set (at least one).
         epsilon: the KL bound ε > 0.
         eta_min: lower bound of η, in the rewards' units.
-        n_iter: Newton iterations (static).
+        n_iter: the most Newton iterations (static).
 
     Returns:
         ``(DualSolution, DualInfo)``; never raises inside jit.
     """
     z = _standardise(R, phi, mask, eta_min)
-    x, moved = _newton(z, mask, epsilon, n_iter)
-    return _solution(z, x, moved, R, phi, mask, epsilon)
+    x, n_taken = _newton(z, mask, epsilon, n_iter)
+    return _solution(z, x, n_taken, R, phi, mask, epsilon)
 
 
 class _Standardised(NamedTuple):
@@ -198,9 +206,19 @@ def _derivatives(x, z: _Standardised, mask, epsilon):
     return value, grad, H
 
 
-def _newton(z: _Standardised, mask, epsilon, n_iter: int):
-    """``n_iter`` damped Newton steps in x = (t, ν'); returns x and which steps moved."""
+def _newton(z: _Standardised, mask, epsilon, max_iter: int):
+    """Damped Newton steps in x = (t, ν') until converged, at most ``max_iter``.
+
+    Converged: the Newton decrement δ² = gᵀ|H|⁻¹g at the current point is below
+    ``TOL_DECREMENT`` of the dtype (the step then taken is the last one), or no trial
+    point satisfied Armijo's rule (the point is at rounding level). Returns x and the
+    number of iterations taken. Under ``vmap`` each lane stops at its own iteration
+    (the batched ``while_loop`` freezes finished lanes), so a run's result does not
+    depend on the runs it is batched with; the batch costs its slowest lane.
+    """
     dtype = z.Rz.dtype
+    eps = jnp.finfo(dtype).eps
+    tol = jnp.asarray(eps**TOL_DECREMENT, dtype)
 
     def objective(x):
         return dual(z.eta_lo + jnp.exp(x[0]), x[1:], z.Rz, z.psi, mask, epsilon)
@@ -208,7 +226,8 @@ def _newton(z: _Standardised, mask, epsilon, n_iter: int):
     steps = 0.5 ** jnp.arange(N_LINESEARCH, dtype=dtype)
     damping = jnp.asarray(DAMPING, dtype)
 
-    def newton(x, _):
+    def newton(carry):
+        x, it, _ = carry
         f0, g, H = _derivatives(x, z, mask, epsilon)
         evals, evecs = jnp.linalg.eigh(H)
         scale_h = 1.0 + jnp.max(jnp.abs(evals))
@@ -216,26 +235,54 @@ def _newton(z: _Standardised, mask, epsilon, n_iter: int):
         # the weights collapse onto a few samples H is nearly singular in ν, and the
         # undamped step is useless at any length (the solver stalled there before).
         curv = jnp.maximum(jnp.abs(evals)[None, :], 1e-10 * scale_h) + damping[:, None] * scale_h
-        directions = -((evecs.T @ g)[None, :] / curv) @ evecs.T  # [n_damping, F + 1]
+        g_eig = evecs.T @ g
+        decrement = jnp.sum(g_eig**2 / curv[0])
+        directions = -(g_eig[None, :] / curv) @ evecs.T  # [n_damping, F + 1]
         trial = x + steps[:, None, None] * directions[None, :, :]  # [steps, damping, F + 1]
         trial = trial.reshape(-1, x.shape[0])
         f_trial = jax.vmap(objective)(trial)
         decrease = (steps[:, None] * (directions @ g)[None, :]).reshape(-1)
         ok = (f_trial <= f0 + 1e-4 * decrease) & jnp.isfinite(f_trial)
         k = jnp.argmin(jnp.where(ok, f_trial, jnp.inf))  # the best accepted trial
+        # Near the optimum (Newton's quadratic phase) the dual values of the trials
+        # differ by less than their rounding, and picking the lowest picks noise: take
+        # the full undamped step there unless another trial is lower beyond rounding.
+        f_full = f_trial[0]  # step size 1, no damping
+        f_best = jnp.minimum(f0, jnp.min(jnp.where(ok, f_trial, jnp.inf)))
+        full = (
+            (decrement <= QUADRATIC_PHASE)
+            & jnp.isfinite(f_full)
+            & (f_full <= f_best + 8 * eps * (1.0 + jnp.abs(f0)))
+        )
+        k = jnp.where(full, 0, k)
         move = trial[k] - x
-        moved = jnp.any(ok) & (jnp.max(jnp.abs(move)) > 1e-14)
+        moved = (full | jnp.any(ok)) & (jnp.max(jnp.abs(move)) > 1e-14)
         x_new = jnp.where(moved, trial[k], x)
-        return x_new, moved
+        converged = (decrement <= tol) | ~moved
+        return x_new, it + 1, converged
 
-    # η = η_lo + eᵗ starts at ETA_START, or at 2 η_lo where the bound lies above it
-    # (rewards whose spread is below η_min: the start was log of a negative number).
-    t0 = jnp.log(jnp.maximum(ETA_START - z.eta_lo, z.eta_lo))
-    x0 = jnp.concatenate([t0[None], jnp.zeros(z.psi.shape[1], dtype)])
-    return jax.lax.scan(newton, x0, None, length=n_iter)
+    def more(carry):
+        _, it, converged = carry
+        return (it < max_iter) & ~converged
+
+    x0 = jnp.concatenate([start_t(z, epsilon)[None], jnp.zeros(z.psi.shape[1], dtype)])
+    x, it, _ = jax.lax.while_loop(more, newton, (x0, jnp.zeros((), jnp.int32), False))
+    return x, it
 
 
-def _solution(z: _Standardised, x, moved, R, phi, mask, epsilon):
+def start_t(z: _Standardised, epsilon):
+    """t0 of η = η_lo + eᵗ: η's optimum for normal residuals, η ≈ 1/√(2ε).
+
+    Tilting a standard normal by exp(x/η) gives N(1/η, 1), whose KL is 1/(2η²), so the
+    standardised residuals (unit spread) start near their solution; ν' = 0 is the
+    least-squares baseline. Above the floor: 2 η_lo where the floor lies above it
+    (rewards whose spread is below η_min).
+    """
+    eta0 = jax.lax.rsqrt(2.0 * jnp.asarray(epsilon, z.Rz.dtype))
+    return jnp.log(jnp.maximum(eta0 - z.eta_lo, z.eta_lo))
+
+
+def _solution(z: _Standardised, x, n_taken, R, phi, mask, epsilon):
     """The weights, the KKT residual and the solution in the rewards' units."""
     eta_z = z.eta_lo + jnp.exp(x[0])
     nu_z = x[1:]
@@ -255,7 +302,7 @@ def _solution(z: _Standardised, x, moved, R, phi, mask, epsilon):
     nu = (z.Vt.T @ coef) * z.pow2
     info = DualInfo(
         residual=residual,
-        n_iter=jnp.sum(moved).astype(R.dtype),
+        n_iter=n_taken.astype(R.dtype),
         kl=kl,
         dual_value=dual(eta, nu, R, phi, mask, epsilon),
         eta_at_bound=at_bound,

@@ -18,7 +18,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from jcps import config, figures, illustrations, report, sweep
+from jcps import config, figures, illustrations, report, results, sweep
 
 EXPERIMENTS = ("rastrigin", "catapult", "arm", "catapult_active")
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,19 +62,29 @@ def main(argv: list[str] | None = None) -> int:
         for e, out in zip(exps, outs, strict=True)
     ]
     illustrations.write(root / "pubsve_toy")
+    timing = {"set_up_s": time.perf_counter() - t0, "experiments_s": {}}
     try:
         for exp, finish in zip(exps, finishers, strict=True):
             t = time.perf_counter()
             finish()
-            print(f"{exp.name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
+            timing["experiments_s"][exp.name] = time.perf_counter() - t
+            print(f"{exp.name}: {timing['experiments_s'][exp.name]:.1f} s", file=sys.stderr)
     finally:  # after a failure, drop the compilations not yet started
         pool.shutdown(wait=False, cancel_futures=True)
+    t = time.perf_counter()
     if (root / "arm" / "manifest.json").exists():  # Fig. 4(a)'s learned throws
         illustrations.write_arm_throws(root / "arm")
     made = figures.draw_all(root, root / "figures")
+    timing["figures_s"] = time.perf_counter() - t
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
+    t = time.perf_counter()
     md, _ = report.write(root)
-    print(f"report: {md}")
+    timing["report_s"] = time.perf_counter() - t
+    timing["wall_s"] = time.perf_counter() - t0
+    # What this invocation took, for benchmarks.table (finished configurations that
+    # --resume skipped cost nothing here: the manifests say which ran).
+    results.save_json(root / "reproduce_timing.json", timing)
+    print(f"report: {md}; wall {timing['wall_s']:.1f} s")
     return 0
 
 

@@ -608,6 +608,7 @@ class _Sweep(NamedTuple):
 
     def run_config(self, item, static, compiled, times, show: bool, bar) -> float:
         """Run one configuration's chunks, write its file and manifest entry."""
+        import jax
         from tqdm.auto import tqdm
 
         from jcps import runner
@@ -653,6 +654,7 @@ class _Sweep(NamedTuple):
             "run_time_s": t2 - t1,
             "episodes_per_s": n_eps / (t2 - t1),
             "n_runs_total": lay.batch,
+            **_memory(compiled, jax.local_devices()[0]),
             "numerics": runner.numerics(static),  # solver versions (methods.*.numerics)
             "switches": switches(self.exp, self.devices[0].platform, method),
             "hash_scheme": 2,
@@ -681,6 +683,27 @@ class _Sweep(NamedTuple):
         results.save_csv(out / "summary.csv", rows)
         if progress:
             print_summary(manifest, rows)
+
+
+def _memory(compiled, device) -> dict:
+    """What XLA planned for one chunk (its buffers: arguments, outputs, temporaries),
+    and the device's peak bytes in use so far in this process (GPUs only; compiled
+    configurations that ran before count too)."""
+    out = {}
+    try:
+        m = compiled.memory_analysis()
+        out["memory_planned_bytes"] = int(
+            m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+        )
+    except Exception:  # not every backend reports it
+        pass
+    try:  # only a process's own devices report (multi-process sweeps)
+        stats = device.memory_stats() or {}
+    except Exception:
+        stats = {}
+    if "peak_bytes_in_use" in stats:
+        out["peak_bytes_in_use"] = int(stats["peak_bytes_in_use"])
+    return out
 
 
 def jax_concat(outs: list):

@@ -132,3 +132,41 @@ def test_float32_kl_meets_epsilon_at_the_99th_percentile(F):
     miss = np.abs(np.asarray(info.kl) - eps)[free]
     assert free.sum() > 250
     assert np.quantile(miss, 0.99) <= 0.02, np.quantile(miss, 0.99)
+
+
+def test_stops_once_converged_and_each_run_on_its_own():
+    """Solver version 4 stops at the Newton decrement's rounding level: a well-posed
+    problem takes a few iterations of the budget, reaches the float64 optimum, and a
+    run's result and iteration count are the same alone as inside a vmapped batch
+    with harder problems (the batched while_loop freezes finished runs)."""
+    problems = [problem(seed, 200, 3, 1.0) for seed in range(4)]
+    R = np.stack([p[0] for p in problems])
+    R[1] = R[1] ** 3  # skewed rewards: more iterations
+    phi = np.stack([p[1] for p in problems])
+    eps = np.array([0.5, 2.0, 1.0, 0.1])
+    alone = [
+        solve(jnp.asarray(r), jnp.asarray(p), jnp.ones(200, bool), e)
+        for r, p, e in zip(R, phi, eps, strict=True)
+    ]
+    batched = jax.jit(jax.vmap(lambda r, p, e: creps.solve_dual(r, p, jnp.ones(200, bool), e)))
+    sol_b, info_b = batched(jnp.asarray(R), jnp.asarray(phi), jnp.asarray(eps))
+    iters = [int(info.n_iter) for _, info in alone]
+    assert max(iters) < 20 and len(set(iters)) > 1, iters
+    for i, (sol, info) in enumerate(alone):
+        assert int(info_b.n_iter[i]) == int(info.n_iter)
+        np.testing.assert_allclose(
+            np.asarray(sol_b.d[i]), np.asarray(sol.d), rtol=1e-10, atol=1e-14
+        )
+        assert float(info.residual) < 1e-9
+        assert float(info.kl) == pytest.approx(eps[i], abs=1e-9)
+
+
+def test_float32_stops_at_rounding_level():
+    # The stopping rule is relative to the dtype: float32 stops with a KL as close to
+    # ε as float32 allows (|KL - ε| ~ 1e-6), within the budget.
+    R, phi = problem(7, 200, 3, 1.0)
+    _, info = solve(
+        jnp.asarray(R, jnp.float32), jnp.asarray(phi, jnp.float32), jnp.ones(200, bool), 1.0
+    )
+    assert int(info.n_iter) < 20
+    assert abs(float(info.kl) - 1.0) < 1e-4

@@ -70,31 +70,45 @@ def test_a_solver_change_invalidates_only_the_configurations_that_use_it(monkeyp
     assert all(again[m] != after[m] for m in again)  # every method solves the dual
 
 
-def test_hashes_of_the_stored_results_are_stable():
-    """The scheme-1 hash (before the switches) of a stored paper configuration is what
-    its file says: the runner's redesign changed no hashed value."""
+def _solver_versions_of(monkeypatch, stored) -> dict:
+    """Set the solvers' versions to those a stored file records (its manifest entry)."""
+    import json
+
+    from jcps import creps, svr
+
+    entry = json.loads(str(stored["manifest_entry"]))
+    for module, name in ((creps, "creps"), (svr, "svr")):
+        if name in entry["numerics"]:
+            monkeypatch.setattr(module, "VERSION", entry["numerics"][name])
+    return entry
+
+
+def test_hashes_of_the_stored_results_are_stable(monkeypatch):
+    """A stored paper configuration's hash is what this code computes with the solver
+    versions its file records (scheme 1 files: before the switches were hashed, which
+    resolve as the backend's defaults then), so a change that alters no hashed value
+    leaves every stored result resumable."""
     root = config.Path(__file__).parent.parent
+    paper = root / "results" / "paper"
     exp = config.load(root / "experiments" / "catapult.toml", profile="paper")
-    stored = results.load_npz(root / "results" / "paper" / "catapult" / "creps__ue200.npz")
-    assert str(stored["config_hash"]) == sweep._config_hash(exp, "creps", 200, 1, None)
-    entry = {"device": "cpu"}
-    digest = str(stored["config_hash"])
-    status = sweep.hash_status(exp, "creps", 200, digest, 1, {}, entry)
-    assert status == ("scheme 1", {})
-    # aC-REPS fits PUBSVE: the CPU's loop, as then; a GPU's kernel would differ.
-    stored_a = results.load_npz(root / "results" / "paper" / "catapult" / "acreps__ue200.npz")
-    digest_a = str(stored_a["config_hash"])
-    xla, pallas = {"pubsve_impl": "xla"}, {"pubsve_impl": "pallas"}
-    assert sweep.hash_status(exp, "acreps", 200, digest_a, 1, xla, entry) == ("scheme 1", xla)
-    assert sweep.hash_status(exp, "acreps", 200, digest_a, 1, pallas, entry) == (None, None)
-    # The arm's GPU files: MJX and the GPU's default kernel, its use unrecorded then.
+    for method in ("creps", "acreps"):
+        stored = results.load_npz(paper / "catapult" / f"{method}__ue200.npz")
+        entry = _solver_versions_of(monkeypatch, stored)
+        sw = sweep.switches(exp, "cpu", method)
+        status, then = sweep.hash_status(exp, method, 200, str(stored["config_hash"]), 1, sw, entry)
+        assert status in ("current", "scheme 1") and then == sw
+        if method == "acreps":  # fits PUBSVE: the CPU's loop; a GPU's kernel would differ
+            pallas = sw | {"pubsve_impl": "pallas"}
+            assert sweep.hash_status(
+                exp, method, 200, str(stored["config_hash"]), 1, pallas, entry
+            ) == (None, None)
+    # The arm's GPU files: MJX and the GPU's kernel (unrecorded in scheme-1 files).
     exp_arm = config.load(root / "experiments" / "arm.toml", profile="paper")
-    arm = results.load_npz(root / "results" / "paper" / "arm" / "acreps__ue100.npz")
-    gpu = {"device": "NVIDIA H100 80GB HBM3"}
+    arm = results.load_npz(paper / "arm" / "acreps__ue100.npz")
+    entry = _solver_versions_of(monkeypatch, arm)
     sw = sweep.switches(exp_arm, "gpu", "acreps")
-    status, then = sweep.hash_status(exp_arm, "acreps", 100, str(arm["config_hash"]), 1, sw, gpu)
-    assert status == "scheme 1" and then["simulator"] == "mjx"
-    assert then["pubsve_impl"].startswith("unrecorded")
+    status, then = sweep.hash_status(exp_arm, "acreps", 100, str(arm["config_hash"]), 1, sw, entry)
+    assert status in ("current", "scheme 1") and then["simulator"] == "mjx"
 
 
 @pytest.mark.parametrize(
