@@ -134,8 +134,9 @@ def _rollout_mjx(w_flat, n_control_steps: int):
 
     def control_step(d, target):
         d = d.replace(ctrl=target)
-        for _ in range(SUBSTEPS):
-            d = mjx.step(mx, d)
+        # A loop, not SUBSTEPS copies of mjx.step: one traced step compiles ~30 % faster
+        # (issue 18: 25 s -> 18 s for the vmapped rollout on the 2-core CPU).
+        d = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: mjx.step(mx, d), d)
         return d, d.qpos
 
     d, qpos = jax.lax.scan(control_step, d, targets[1 : n_control_steps + 1])
