@@ -540,12 +540,21 @@ FIGURES = (
 
 def draw_all(results_root: Path, out: Path) -> list[Path]:
     """Every figure of ``FIGURES`` whose results exist under ``results_root``."""
-    made: list[Path] = []
-    for folder, needed, draw, stem in FIGURES:
-        path = Path(results_root) / folder
-        if (path / needed).exists():
-            made += draw(path, out, stem)
-    return made
+    return [p for i in range(len(FIGURES)) for p in draw_entry(results_root, out, i)]
+
+
+def draw_entry(results_root: Path, out: Path, index: int) -> list[Path]:
+    """The figure ``FIGURES[index]`` if its results exist (a worker process's job)."""
+    folder, needed, draw, stem = FIGURES[index]
+    path = Path(results_root) / folder
+    return draw(path, out, stem) if (path / needed).exists() else []
+
+
+def entry_folders(index: int) -> set[str]:
+    """The results folders ``FIGURES[index]`` reads: its own and those it draws beside."""
+    folder, _, draw, _ = FIGURES[index]
+    also = getattr(draw, "keywords", {}).get("also", ())
+    return {folder} | {f for f, _ in also}
 
 
 def main(argv: list[str] | None = None) -> int:

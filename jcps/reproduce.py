@@ -13,15 +13,47 @@ and ``report.json``. ``--studies`` also runs the studies of ``experiments/studie
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 from jcps import config, figures, illustrations, report, results, sweep
 
 EXPERIMENTS = ("rastrigin", "catapult", "arm", "catapult_active")
 ROOT = Path(__file__).resolve().parent.parent
+
+
+class _FigureJobs:
+    """``figures.FIGURES`` entries drawn in worker processes once their folders are final."""
+
+    def __init__(self, root: Path, running: set[str]):
+        self.root, self.running, self.done = root, running, set()
+        context = multiprocessing.get_context("spawn")  # no fork of a process running XLA
+        self.pool = ProcessPoolExecutor(max_workers=2, mp_context=context)
+        self.jobs: dict[int, object] = {}
+        self._submit_ready()
+
+    def _submit_ready(self) -> None:
+        for i in range(len(figures.FIGURES)):
+            waiting = figures.entry_folders(i) & (self.running - self.done)
+            if i not in self.jobs and not waiting:
+                self.jobs[i] = self.pool.submit(
+                    figures.draw_entry, self.root, self.root / "figures", i
+                )
+
+    def finished(self, folder: str) -> None:
+        self.done.add(folder)
+        self._submit_ready()
+
+    def wait(self) -> list[Path]:
+        self.done |= self.running
+        self._submit_ready()
+        try:
+            return [p for i in sorted(self.jobs) for p in self.jobs[i].result()]
+        finally:
+            self.pool.shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,19 +95,29 @@ def main(argv: list[str] | None = None) -> int:
     ]
     illustrations.write(root / "pubsve_toy")
     timing = {"set_up_s": time.perf_counter() - t0, "experiments_s": {}}
+    # Figures are drawn in worker processes as soon as the results they read are
+    # final, while later experiments run (matplotlib holds the GIL; processes do not).
+    running = {str(out.relative_to(root)) for out in outs}
+    if "arm" not in running and (root / "arm" / "manifest.json").exists():
+        illustrations.write_arm_throws(root / "arm")  # stored results, none run now
+    drawing = _FigureJobs(root, running)
     try:
-        for exp, finish in zip(exps, finishers, strict=True):
+        for exp, finish, out in zip(exps, finishers, outs, strict=True):
             t = time.perf_counter()
             finish()
             timing["experiments_s"][exp.name] = time.perf_counter() - t
             print(f"{exp.name}: {timing['experiments_s'][exp.name]:.1f} s", file=sys.stderr)
+            if out == root / "arm":  # Fig. 4(a)'s learned throws
+                illustrations.write_arm_throws(out)
+            drawing.finished(str(out.relative_to(root)))
+    except BaseException:
+        drawing.pool.shutdown(wait=False, cancel_futures=True)
+        raise
     finally:  # after a failure, drop the compilations not yet started
         pool.shutdown(wait=False, cancel_futures=True)
     t = time.perf_counter()
-    if (root / "arm" / "manifest.json").exists():  # Fig. 4(a)'s learned throws
-        illustrations.write_arm_throws(root / "arm")
-    made = figures.draw_all(root, root / "figures")
-    timing["figures_s"] = time.perf_counter() - t
+    made = drawing.wait()
+    timing["figures_s"] = time.perf_counter() - t  # what was left after the last experiment
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
     t = time.perf_counter()
     md, _ = report.write(root)
