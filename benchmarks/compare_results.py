@@ -3,7 +3,8 @@ benchmarks.compare_results OLD_ROOT NEW_ROOT [EXPERIMENT ...] [--out FILE.md]``.
 
 For every configuration file both roots hold (``EXP/METHOD__ueN.npz``) and every grid
 point, the median over runs of the test error at the final episode and of the per-run
-log10 area under the error curve, with a 95 % percentile-bootstrap interval (2,000
+mean log10 error over the curve (errors below the manifest's rounding floor count as
+the floor, as in the report), with a 95 % percentile-bootstrap interval (2,000
 resamples of the runs, seed 0) for each root. A statistic "moved" where the new median
 lies outside the old interval and the old outside the new. The runs of the two roots
 share their seeds but not their trajectories, so this asks whether the change is
@@ -30,9 +31,9 @@ def _bootstrap(x: np.ndarray, rng, n: int = 2000) -> tuple[float, float, float]:
     return float(np.median(x)), float(np.quantile(meds, 0.025)), float(np.quantile(meds, 0.975))
 
 
-def _statistics(arrays) -> dict[str, np.ndarray]:
-    err = np.asarray(arrays["test_error"], float)  # [grid, runs, points]
-    floor = 1e-12
+def _statistics(arrays, floor: float) -> dict[str, np.ndarray]:
+    """Errors below the manifest's rounding floor count as the floor (as the report)."""
+    err = np.maximum(np.asarray(arrays["test_error"], float), floor)  # [grid, runs, points]
     return {
         "final error": err[..., -1],
         "log10 area": np.log10(np.maximum(err, floor)).mean(-1),
@@ -42,6 +43,7 @@ def _statistics(arrays) -> dict[str, np.ndarray]:
 def compare(old_root: Path, new_root: Path, experiments: list[str]) -> list[dict]:
     rows = []
     for exp in experiments:
+        floor = float(results.load_runs(new_root / exp)[0]["error_floor"])
         for new_path in sorted((new_root / exp).glob("*__ue*.npz")):
             old_path = old_root / exp / new_path.name
             if not old_path.exists():
@@ -49,8 +51,8 @@ def compare(old_root: Path, new_root: Path, experiments: list[str]) -> list[dict
             old, new = results.load_npz(old_path), results.load_npz(new_path)
             if str(old["config_hash"]) == str(new["config_hash"]):
                 continue  # the same configuration: not recomputed
-            grid = [k for k in ("epsilon", "tau", "sigma0") if k in new.files]
-            so, sn = _statistics(old), _statistics(new)
+            grid = [k for k in ("epsilon", "tau", "sigma0") if k in new]
+            so, sn = _statistics(old, floor), _statistics(new, floor)
             for g in range(np.asarray(new["test_error"]).shape[0]):
                 point = ", ".join(f"{k} = {float(new[k][g]):g}" for k in grid)
                 for name in so:
