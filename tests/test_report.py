@@ -241,3 +241,35 @@ def test_the_outlook_sections_agree_with_a_recomputation():
 def test_report_does_not_import_jax():
     code = "import sys, jcps.report; assert 'jax' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_reproduce_draws_a_figure_once_the_folders_it_reads_are_final(monkeypatch, tmp_path):
+    """jcps.reproduce hands a figure to its worker processes only when every folder it
+    reads that this invocation runs has finished (the outlook's figures read the REPS
+    folders too); the rest at the end."""
+    from jcps import figures, reproduce
+
+    submitted: list[int] = []
+
+    class Recorder:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def submit(self, fn, root, out, i):
+            submitted.append(i)
+
+        def shutdown(self, **kwargs):
+            pass
+
+    monkeypatch.setattr(reproduce, "ProcessPoolExecutor", Recorder)
+    index = {stem: i for i, (_, _, _, stem) in enumerate(figures.FIGURES)}
+    outlook = index["outlook_rastrigin_cmaes_learning_curves"]
+    assert figures.entry_folders(outlook) == {"rastrigin_cmaes", "rastrigin"}
+    jobs = reproduce._FigureJobs(tmp_path, {"rastrigin", "rastrigin_cmaes"})
+    assert index["fig1_pubsve_incremental"] in submitted  # not run now: drawn at once
+    assert index["fig2b_rastrigin_learning_curves"] not in submitted
+    jobs.finished("rastrigin_cmaes")
+    assert outlook not in submitted  # still waits for rastrigin
+    jobs.finished("rastrigin")
+    assert {outlook, index["fig2b_rastrigin_learning_curves"]} <= set(submitted)
+    assert len(submitted) == len(set(submitted)) == len(figures.FIGURES)
