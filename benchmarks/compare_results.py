@@ -43,7 +43,9 @@ def _statistics(arrays, floor: float) -> dict[str, np.ndarray]:
 def compare(old_root: Path, new_root: Path, experiments: list[str]) -> list[dict]:
     rows = []
     for exp in experiments:
-        floor = float(results.load_runs(new_root / exp)[0]["error_floor"])
+        manifest = results.load_runs(new_root / exp)[0]
+        floor = float(manifest["error_floor"])
+        grid = [k for k in manifest["config"].get("grid", {}) if k != "update_every"]
         for new_path in sorted((new_root / exp).glob("*__ue*.npz")):
             old_path = old_root / exp / new_path.name
             if not old_path.exists():
@@ -51,10 +53,9 @@ def compare(old_root: Path, new_root: Path, experiments: list[str]) -> list[dict
             old, new = results.load_npz(old_path), results.load_npz(new_path)
             if str(old["config_hash"]) == str(new["config_hash"]):
                 continue  # the same configuration: not recomputed
-            grid = [k for k in ("epsilon", "tau", "sigma0") if k in new]
             so, sn = _statistics(old, floor), _statistics(new, floor)
             for g in range(np.asarray(new["test_error"]).shape[0]):
-                point = ", ".join(f"{k} = {float(new[k][g]):g}" for k in grid)
+                point = ", ".join(f"{k} = {float(new[k][g]):g}" for k in grid if k in new)
                 for name in so:
                     rng = np.random.default_rng(0)
                     o, n = _bootstrap(so[name][g], rng), _bootstrap(sn[name][g], rng)
