@@ -3,9 +3,10 @@ benchmarks.compare_results OLD_ROOT NEW_ROOT [EXPERIMENT ...] [--out FILE.md]``.
 
 For every configuration file both roots hold (``EXP/METHOD__ueN.npz``) and every grid
 point, the median over runs of the test error at the final episode and of the per-run
-mean log10 error over the curve (errors below the manifest's rounding floor count as
-the floor, as in the report), with a 95 % percentile-bootstrap interval (2,000
-resamples of the runs, seed 0) for each root. A statistic "moved" where the new median
+log10-area of the error curve over the whole run (``report.run_log_auc``; errors
+below the manifest's rounding floor count as the floor, as in the report), with a
+95 % percentile-bootstrap interval (2,000 resamples of the runs, seed 0) for each
+root. A statistic "moved" where the new median
 lies outside the old interval and the old outside the new. The runs of the two roots
 share their seeds but not their trajectories, so this asks whether the change is
 larger than the run-to-run spread, not whether the arrays agree.
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from jcps import results
+from jcps.report import run_log_auc
 
 
 def _bootstrap(x: np.ndarray, rng, n: int = 2000) -> tuple[float, float, float]:
@@ -32,11 +34,13 @@ def _bootstrap(x: np.ndarray, rng, n: int = 2000) -> tuple[float, float, float]:
 
 
 def _statistics(arrays, floor: float) -> dict[str, np.ndarray]:
-    """Errors below the manifest's rounding floor count as the floor (as the report)."""
+    """[grid, runs] per statistic; errors below the manifest's rounding floor count as
+    the floor (as in the report, whose per-run log10-area this is, over the whole run)."""
     err = np.maximum(np.asarray(arrays["test_error"], float), floor)  # [grid, runs, points]
+    ep = np.asarray(arrays["episodes"])
     return {
         "final error": err[..., -1],
-        "log10 area": np.log10(np.maximum(err, floor)).mean(-1),
+        "log10 area": np.stack([run_log_auc(e, ep, int(ep[-1]), floor) for e in err]),
     }
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from benchmarks.run import bench_jcps
 from jcps import envs, episodes, runner, schema
 from jcps.features import FeatureSpec
+from jcps.sweep import peak_bytes_in_use
 
 UPDATE_EVERY = 200
 
@@ -44,8 +45,7 @@ def _static(n_episodes: int) -> schema.Static:
 
 
 def _peak_bytes() -> int | None:
-    stats = jax.devices()[0].memory_stats() or {}
-    return stats.get("peak_bytes_in_use")
+    return peak_bytes_in_use(jax.devices()[0])
 
 
 def batch_scaling(sizes: list[int], n_episodes: int) -> list[dict]:

@@ -64,7 +64,7 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
         "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
-    def mib(b, unit=2**20, fmt="{:,.0f}"):
+    def size(b, unit=2**20, fmt="{:,.0f}"):  # bytes in MiB (default) or another unit
         return "" if b is None else fmt.format(b / unit)
 
     for r in table:
@@ -73,8 +73,8 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
             f"| {r['episodes']:,.0f} | {r['compile_s']:.1f} | {r['run_s']:.1f} "
             f"| {r['episodes_per_s']:,.0f} | {r['reference_episodes_per_s']:,.0f} "
             f"| {r['episodes_per_s'] / r['reference_episodes_per_s']:,.0f}x "
-            f"| {r['reference_s'] / 3600:,.1f} h | {mib(r['planned_bytes'])} "
-            f"| {mib(r['peak_bytes'], 2**30, '{:.2f}')} |"
+            f"| {r['reference_s'] / 3600:,.1f} h | {size(r['planned_bytes'])} "
+            f"| {size(r['peak_bytes'], 2**30, '{:.2f}')} |"
         )
     by_exp: dict[str, list[dict]] = {}
     for r in table:

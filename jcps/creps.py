@@ -243,12 +243,13 @@ def _newton(z: _Standardised, mask, epsilon, max_iter: int):
         f_trial = jax.vmap(objective)(trial)
         decrease = (steps[:, None] * (directions @ g)[None, :]).reshape(-1)
         ok = (f_trial <= f0 + 1e-4 * decrease) & jnp.isfinite(f_trial)
-        k = jnp.argmin(jnp.where(ok, f_trial, jnp.inf))  # the best accepted trial
+        f_ok = jnp.where(ok, f_trial, jnp.inf)
+        k = jnp.argmin(f_ok)  # the best accepted trial
         # Near the optimum (Newton's quadratic phase) the dual values of the trials
         # differ by less than their rounding, and picking the lowest picks noise: take
         # the full undamped step there unless another trial is lower beyond rounding.
         f_full = f_trial[0]  # step size 1, no damping
-        f_best = jnp.minimum(f0, jnp.min(jnp.where(ok, f_trial, jnp.inf)))
+        f_best = jnp.minimum(f0, f_ok[k])
         full = (
             (decrement <= QUADRATIC_PHASE)
             & jnp.isfinite(f_full)
@@ -265,12 +266,12 @@ def _newton(z: _Standardised, mask, epsilon, max_iter: int):
         _, it, converged = carry
         return (it < max_iter) & ~converged
 
-    x0 = jnp.concatenate([start_t(z, epsilon)[None], jnp.zeros(z.psi.shape[1], dtype)])
+    x0 = jnp.concatenate([_start_t(z, epsilon)[None], jnp.zeros(z.psi.shape[1], dtype)])
     x, it, _ = jax.lax.while_loop(more, newton, (x0, jnp.zeros((), jnp.int32), False))
     return x, it
 
 
-def start_t(z: _Standardised, epsilon):
+def _start_t(z: _Standardised, epsilon):
     """t0 of η = η_lo + eᵗ: η's optimum for normal residuals, η ≈ 1/√(2ε).
 
     Tilting a standard normal by exp(x/η) gives N(1/η, 1), whose KL is 1/(2η²), so the

@@ -47,6 +47,9 @@ class _FigureJobs:
         self.done.add(folder)
         self._submit_ready()
 
+    def cancel(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
     def wait(self) -> list[Path]:
         self.done |= self.running
         self._submit_ready()
@@ -111,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                 illustrations.write_arm_throws(out)
             drawing.finished(str(out.relative_to(root)))
     except BaseException:
-        drawing.pool.shutdown(wait=False, cancel_futures=True)
+        drawing.cancel()
         raise
     finally:  # after a failure, drop the compilations not yet started
         pool.shutdown(wait=False, cancel_futures=True)

@@ -697,13 +697,21 @@ def _memory(compiled, device) -> dict:
         )
     except Exception:  # not every backend reports it
         pass
-    try:  # only a process's own devices report (multi-process sweeps)
+    peak = peak_bytes_in_use(device)
+    if peak is not None:
+        out["peak_bytes_in_use"] = peak
+    return out
+
+
+def peak_bytes_in_use(device) -> int | None:
+    """The device's peak bytes in use so far in this process; None where it does not
+    report (CPUs; another process's device in multi-process sweeps)."""
+    try:
         stats = device.memory_stats() or {}
     except Exception:
-        stats = {}
-    if "peak_bytes_in_use" in stats:
-        out["peak_bytes_in_use"] = int(stats["peak_bytes_in_use"])
-    return out
+        return None
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else int(peak)
 
 
 def jax_concat(outs: list):
