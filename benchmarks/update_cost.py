@@ -1,0 +1,85 @@
+"""Where one policy update's time goes: ``python -m benchmarks.update_cost [--out F]``.
+
+Times the linear algebra and the C-REPS dual of one update, each vmapped over
+``--runs`` runs (float32, 200 training samples, F context features), on the default
+device, and the whole runner per update (C-REPS, update every 50). On a GPU a
+paper-scale update is latency, not arithmetic: these rows say which step costs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _time(fn, *args, repeat: int = 5) -> float:
+    compiled = jax.jit(fn).lower(*args).compile()
+    jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
+    from jcps import creps
+
+    out = {}
+    key = jax.random.key(0)
+    for F in feature_dims:
+        k1, k2 = jax.random.split(jax.random.fold_in(key, F))
+        phi = jax.random.uniform(k1, (n_runs, n, F))
+        R = -jnp.sum(phi, -1) ** 2 + 0.1 * jax.random.normal(k2, (n_runs, n))
+        mask = jnp.ones((n_runs, n), bool)
+        H = jnp.einsum("bnf,bng->bfg", phi, phi)[:, :F, :F] + jnp.eye(F)
+        row = {
+            "svd": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), phi),
+            "qr": _time(jax.vmap(lambda p: jnp.linalg.qr(p)), phi),
+            "eigh": _time(jax.vmap(jnp.linalg.eigh), H),
+            "cholesky": _time(jax.vmap(jnp.linalg.cholesky), H),
+        }
+        for iters in (1, 20):
+            solve = jax.vmap(lambda R, p, m, it=iters: creps.solve_dual(R, p, m, 1.0, n_iter=it))
+            row[f"solve_dual_{iters}"] = _time(solve, R, phi, mask)
+        out[f"F={F}"] = row
+    return out
+
+
+def runner_per_update(n_runs: int, env_name: str, method: str, n_updates: int = 40) -> dict:
+    from benchmarks.run import bench_jcps
+
+    ue = 50
+    r = bench_jcps(n_runs, n_updates * ue, ue, method, env_name)
+    return {"per_update_s": r["seconds"] / n_updates, "compile_s": r["compile_s"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.update_cost")
+    parser.add_argument("--runs", type=int, default=250)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    device = jax.devices()[0]
+    out = {"device": device.device_kind, "platform": device.platform, "runs": args.runs}
+    out["kernels"] = kernels(args.runs)
+    out["runner"] = {
+        f"{env}/{method}": runner_per_update(args.runs, env, method)
+        for env in ("rastrigin", "catapult")
+        for method in ("creps", "acreps")
+    }
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
