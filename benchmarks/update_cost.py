@@ -36,7 +36,7 @@ def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
     for F in feature_dims:
         k1, k2 = jax.random.split(jax.random.fold_in(key, F))
         phi = jax.random.uniform(k1, (n_runs, n, F))
-        R = -jnp.sum(phi, -1) ** 2 + 0.1 * jax.random.normal(k2, (n_runs, n))
+        R = -(jnp.sum(phi, -1) ** 2) + 0.1 * jax.random.normal(k2, (n_runs, n))
         mask = jnp.ones((n_runs, n), bool)
         H = jnp.einsum("bnf,bng->bfg", phi, phi)[:, :F, :F] + jnp.eye(F)
         row = {

@@ -13,6 +13,17 @@ Musicant 1999): coordinate by coordinate, with the newest λ,
 with Qλ updated incrementally (O(n) per coordinate step). Stops when a sweep's
 largest |Δλ_i| is below ``tol`` or after ``max_sweeps``.
 
+Active-set sweeps (version 2; the shrinking of dual coordinate descent for SVMs):
+most λ_i are 0 and stay 0 (a few dozen support vectors among hundreds of samples),
+yet a sweep spends a sequential step on each. So before every full sweep the solver
+sweeps the current support vectors only (λ_i > 0, the first ``active_size`` of them
+by index), with the same coordinate rule, at most ``active_sweeps`` times or until
+such a sweep changes λ by at most ``tol``; the full sweep that follows re-admits
+every coordinate and decides convergence. On the Rastrigin's and the catapult's
+aC-REPS problems, 5 full sweeps with 50 active sweeps each come 3x closer to the
+converged V̂ than 50 plain sweeps, in a quarter of the time (docs/decisions.md).
+``active_sweeps = 0`` is plain SOR (version 1).
+
 Incremental training (paper §3.3): ``incremental_fit`` trains on the new samples
 plus the previous fit's support vectors (fixed-capacity buffers with masks); when
 the support vectors exceed the capacity, those with the largest λ are kept and
@@ -42,6 +53,9 @@ from jcps.kernels import full_precision, rbf
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
 UNROLL = 4
 IMPLS = ("auto", "xla", "pallas")
+# Bumped when a change of code alters the solver's results; part of the hash of every
+# sweep configuration that fits PUBSVE. 2: active-set sweeps between the full ones.
+VERSION = 2
 
 
 class PubsveModel(NamedTuple):
@@ -55,7 +69,7 @@ class PubsveModel(NamedTuple):
 
 
 class PubsveInfo(NamedTuple):
-    sweeps: Int[Array, ""]  # SOR sweeps used
+    sweeps: Int[Array, ""]  # full SOR sweeps used (active-set sweeps not counted)
     max_change: Float[Array, ""]  # largest |Δλ_i| of the last sweep
     n_sv: Int[Array, ""]  # support vectors (λ > 0)
     overflow: Int[Array, ""]  # support vectors dropped for lack of capacity
@@ -74,8 +88,20 @@ def kernel_width(s: Float[Array, "n M"], mask: Bool[Array, " n"]):
     return 10.0 * jnp.maximum(d_bar, 1e-6)
 
 
-def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=None,
-        impl: str = "auto"):  # fmt: skip
+def fit(
+    s,
+    r,
+    mask,
+    H,
+    gamma,
+    omega=1.0,
+    tol=1e-6,
+    max_sweeps: int = 500,
+    lam0=None,
+    impl: str = "auto",
+    active_sweeps: int = 50,
+    active_size: int = 32,
+):
     """Solve the PUBSVE dual by projected SOR on the unmasked samples.
 
     Args:
@@ -85,8 +111,12 @@ def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=N
         omega: SOR relaxation in (0, 2).
         tol: stop when a sweep's largest |Δλ_i| falls below ``tol`` (in shifted
             reward units, relative to the rewards' range).
-        max_sweeps: the sweep budget (static guard of the while loop).
+        max_sweeps: the budget of full sweeps (static guard of the while loop).
         lam0: a warm start.
+        active_sweeps: before each full sweep, at most this many sweeps over the
+            support vectors only (static; 0: plain SOR).
+        active_size: how many support vectors (the first by index) those sweeps
+            cover (static); the others move in the full sweeps only.
         impl: "xla" (a ``fori_loop`` of coordinate steps), "pallas" (the whole solve
             in one kernel, ``jcps.sor_pallas``; interpreted off a GPU) or "auto":
             "pallas" on a GPU, "xla" elsewhere. The two agree to rounding.
@@ -97,10 +127,37 @@ def fit(s, r, mask, H, gamma, omega=1.0, tol=1e-6, max_sweeps: int = 500, lam0=N
     Returns:
         ``(PubsveModel, PubsveInfo)``; never raises inside jit.
     """
-    return _fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl=_resolve(impl))
+    _check_static(max_sweeps, active_sweeps, active_size)
+    return _fit(
+        s,
+        r,
+        mask,
+        H,
+        gamma,
+        omega,
+        tol,
+        max_sweeps,
+        lam0,
+        impl=_resolve(impl),
+        active_sweeps=active_sweeps,
+        active_size=active_size,
+    )
 
 
-@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
+def _check_static(max_sweeps, active_sweeps, active_size) -> None:
+    for name, value, low in (
+        ("max_sweeps", max_sweeps, 1),
+        ("active_sweeps", active_sweeps, 0),
+        ("active_size", active_size, 1),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"pubsve: {name} must be an integer >= {low}, got {value!r}")
+
+
+_STATIC = ("max_sweeps", "impl", "active_sweeps", "active_size")
+
+
+@partial(jax.jit, static_argnames=_STATIC)
 @full_precision
 def _fit(
     s: Float[Array, "n M"],
@@ -113,6 +170,8 @@ def _fit(
     max_sweeps: int = 500,
     lam0: Float[Array, " n"] | None = None,
     impl: str = "auto",
+    active_sweeps: int = 50,
+    active_size: int = 32,
 ) -> tuple[PubsveModel, PubsveInfo]:
     """``fit`` jitted, with ``impl`` already resolved."""
     dtype = r.dtype
@@ -128,9 +187,22 @@ def _fit(
         from jcps import sor_pallas
 
         w = jnp.where(mask, omega / diag, 0.0)
-        lam, k, change = sor_pallas.sor(Q, w, w * rs, lam, tol * scale, max_sweeps)
+        lam, k, change = sor_pallas.sor(
+            Q, w, w * rs, lam, tol * scale, max_sweeps, active_sweeps, min(active_size, n)
+        )
     else:
-        lam, k, change = _sor_xla(Q, rs, diag, mask, lam, omega, tol * scale, max_sweeps)
+        lam, k, change = _sor_xla(
+            Q,
+            rs,
+            diag,
+            mask,
+            lam,
+            omega,
+            tol * scale,
+            max_sweeps,
+            active_sweeps,
+            min(active_size, n),
+        )
     model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
     # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (SPEC §3)
     violation = jnp.max(jnp.where(mask, rs - Q @ lam, 0.0)) / scale
@@ -159,33 +231,91 @@ def default_impl(backend: str) -> str:
     return "pallas" if backend == "gpu" else "xla"
 
 
-def _sor_xla(Q, rs, diag, mask, lam, omega, tol_abs, max_sweeps: int):
-    """The SOR sweeps as a ``fori_loop`` of coordinate steps: (λ, sweeps, last change)."""
+def _step(i, carry, Q, rs, diag, mask, omega):
+    """One projected coordinate step on λ_i, with Qλ kept up to date."""
+    lam, Qlam, change = carry
+    new = jnp.maximum(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / diag[i])
+    new = jnp.where(mask[i], new, 0.0)
+    delta = new - lam[i]
+    # Q is symmetric: row i is column i, and a row is contiguous in memory.
+    return lam.at[i].set(new), Qlam + delta * Q[i], jnp.maximum(change, jnp.abs(delta))
+
+
+def _sor_xla(
+    Q,
+    rs,
+    diag,
+    mask,
+    lam,
+    omega,
+    tol_abs,
+    max_sweeps: int,
+    active_sweeps: int = 0,
+    active_size: int = 1,
+):
+    """The SOR sweeps as ``fori_loop``s of coordinate steps: (λ, full sweeps, last change).
+
+    With ``active_sweeps`` > 0 every full sweep is preceded by sweeps over the first
+    ``active_size`` support vectors, on their own A × A block of Q (gathered once per
+    round; Qλ is recomputed after them)."""
     dtype = Q.dtype
     n = Q.shape[0]
-    Qlam = Q @ lam
+    A = active_size
 
-    def coordinate(i, carry):
-        lam, Qlam, change = carry
-        new = jnp.maximum(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / diag[i])
-        new = jnp.where(mask[i], new, 0.0)
-        delta = new - lam[i]
-        # Q is symmetric: row i is column i, and a row is contiguous in memory.
-        return lam.at[i].set(new), Qlam + delta * Q[i], jnp.maximum(change, jnp.abs(delta))
+    def full_sweep(lam, Qlam):
+        step = partial(_step, Q=Q, rs=rs, diag=diag, mask=mask, omega=omega)
+        return jax.lax.fori_loop(0, n, step, (lam, Qlam, jnp.zeros((), dtype)), unroll=UNROLL)
 
-    def sweep(carry):
-        lam, Qlam, _, k = carry
-        lam, Qlam, change = jax.lax.fori_loop(
-            0, n, coordinate, (lam, Qlam, jnp.zeros((), dtype)), unroll=UNROLL
+    def active_sweeps_of(lam, Qlam):
+        # The first A support vectors by index (n where fewer: gathers fill, scatters drop).
+        (idx,) = jnp.nonzero(lam > 0, size=A, fill_value=n)
+        valid = idx < n
+        n_active = jnp.sum(valid)
+        Qa = jnp.take(
+            jnp.take(Q, idx, axis=0, mode="fill", fill_value=0.0),
+            idx,
+            axis=1,
+            mode="fill",
+            fill_value=0.0,
         )
+        take = partial(jnp.take, indices=idx, mode="fill", fill_value=0.0)
+        # Qλ on the block: the full Qλ's rows (the other samples' λ are held fixed)
+        step = partial(
+            _step,
+            Q=Qa,
+            rs=take(rs),
+            diag=jnp.where(valid, take(diag), 1.0),
+            mask=valid,
+            omega=omega,
+        )
+
+        def sweep(carry):
+            la, qa, _, j = carry
+            # to the last support vector only (the block's tail is padding)
+            la, qa, change = jax.lax.fori_loop(0, n_active, step, (la, qa, jnp.zeros((), dtype)))
+            return la, qa, change, j + 1
+
+        def more(carry):
+            return (carry[3] < active_sweeps) & (carry[2] > tol_abs)
+
+        init = (take(lam), take(Qlam), jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
+        la, _, _, _ = jax.lax.while_loop(more, sweep, init)
+        lam = lam.at[idx].set(la, mode="drop")
+        return lam, Q @ lam
+
+    def round_(carry):
+        lam, Qlam, _, k = carry
+        if active_sweeps > 0:
+            lam, Qlam = active_sweeps_of(lam, Qlam)
+        lam, Qlam, change = full_sweep(lam, Qlam)
         return lam, Qlam, change, k + 1
 
     def not_done(carry):
         _, _, change, k = carry
         return (k < max_sweeps) & (change > tol_abs)
 
-    init = (lam, Qlam, jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
-    lam, _, change, k = jax.lax.while_loop(not_done, sweep, init)
+    init = (lam, Q @ lam, jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
+    lam, _, change, k = jax.lax.while_loop(not_done, round_, init)
     return lam, k, change
 
 
@@ -196,16 +326,40 @@ def predict(model: PubsveModel, s: Float[Array, "B M"]) -> Float[Array, " B"]:
     return model.shift + b + rbf(model.gamma, s, model.s) @ model.lam
 
 
-def incremental_fit(previous, s_new, r_new, mask_new, H, gamma, omega=1.0, tol=1e-6,
-                    max_sweeps: int = 500, impl: str = "auto"):  # fmt: skip
+def incremental_fit(
+    previous,
+    s_new,
+    r_new,
+    mask_new,
+    H,
+    gamma,
+    omega=1.0,
+    tol=1e-6,
+    max_sweeps: int = 500,
+    impl: str = "auto",
+    active_sweeps: int = 50,
+    active_size: int = 32,
+):
     """Train on the new samples plus ``previous``'s support vectors (paper §3.3;
     ``_incremental_fit``'s docstring); ``impl`` is resolved on every call."""
+    _check_static(max_sweeps, active_sweeps, active_size)
     return _incremental_fit(
-        previous, s_new, r_new, mask_new, H, gamma, omega, tol, max_sweeps, impl=_resolve(impl)
+        previous,
+        s_new,
+        r_new,
+        mask_new,
+        H,
+        gamma,
+        omega,
+        tol,
+        max_sweeps,
+        impl=_resolve(impl),
+        active_sweeps=active_sweeps,
+        active_size=active_size,
     )
 
 
-@partial(jax.jit, static_argnames=("max_sweeps", "impl"))
+@partial(jax.jit, static_argnames=_STATIC)
 @full_precision
 def _incremental_fit(
     previous: PubsveModel,
@@ -218,6 +372,8 @@ def _incremental_fit(
     tol=1e-6,
     max_sweeps: int = 500,
     impl: str = "auto",
+    active_sweeps: int = 50,
+    active_size: int = 32,
 ) -> tuple[PubsveModel, PubsveInfo]:
     """Train on the new samples plus ``previous``'s support vectors (paper §3.3).
 
@@ -232,7 +388,9 @@ def _incremental_fit(
     r = jnp.concatenate([previous.r, r_new])
     mask = jnp.concatenate([keep, mask_new])
     lam0 = jnp.concatenate([jnp.where(keep, previous.lam, 0.0), jnp.zeros_like(r_new)])
-    model, info = fit(s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl)
+    model, info = fit(
+        s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl, active_sweeps, active_size
+    )
     # Compact: the C support vectors of largest λ go back into the fixed buffer.
     score = jnp.where(model.lam > 0, model.lam, -1.0)
     _, idx = jax.lax.top_k(score, capacity)

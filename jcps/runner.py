@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from jcps import episodes, features, methods, policy, selection, upper
+from jcps import episodes, features, methods, policy, pubsve, selection, upper
 from jcps.envs.base import Env
 from jcps.episodes import Batch, History, Task
 from jcps.schema import Hyper, Static
@@ -246,8 +246,19 @@ def make_run(static: Static, env: Env):
 
 def numerics(static: Static) -> dict:
     """What a configuration's arrays depend on beyond its TOML: the versions and
-    defaults of its method's solvers (``methods.<name>.numerics``)."""
-    return methods.get(static.method).numerics(static)
+    defaults of its method's solvers (``methods.<name>.numerics``) and, where PUBSVE
+    is fitted, its solver's version and budget (hashes from before PUBSVE's
+    version 2 carry no such key: version 1 is their absence)."""
+    out = methods.get(static.method).numerics(static)
+    if static.needs_upper and pubsve.VERSION > 1:
+        p = static.pubsve
+        out |= {
+            "pubsve": pubsve.VERSION,
+            "pubsve_max_sweeps": p.max_sweeps,
+            "pubsve_active_sweeps": p.active_sweeps,
+            "pubsve_active_size": p.active_size,
+        }
+    return out
 
 
 def episodes_at(static: Static) -> np.ndarray:

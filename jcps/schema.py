@@ -189,12 +189,17 @@ class CrepsSettings:
 @dataclass(frozen=True)
 class PubsveSettings:
     capacity: int = 64  # support vectors carried between fits
-    max_sweeps: int = 50  # the SOR budget
+    max_sweeps: int = 5  # the SOR budget of full sweeps
     tol: float = 1e-4  # and its stopping rule
     impl: str = "xla"  # "xla" (a fori_loop) or "pallas" (one GPU kernel): same maths
+    active_sweeps: int = 50  # before each full sweep, sweeps over the support vectors
+    active_size: int = 32  # how many support vectors those cover (the first by index)
 
     def __post_init__(self):
-        _positive_ints(self, "pubsve_", ("capacity", "max_sweeps"))
+        _positive_ints(self, "pubsve_", ("capacity", "max_sweeps", "active_size"))
+        n = self.active_sweeps
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ValueError(f"pubsve_active_sweeps must be an integer >= 0, got {n!r}")
         tol = self.tol
         if isinstance(tol, bool) or not isinstance(tol, int | float) or not 0 < tol < math.inf:
             raise ValueError(f"pubsve_tol must be a finite number > 0, got {tol!r}")

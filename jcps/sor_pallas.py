@@ -34,7 +34,21 @@ def _next_pow2(n: int) -> int:
 AHEAD = 2
 
 
-def _kernel(q_ref, w_ref, v_ref, lam0_ref, qlam0_ref, par_ref, lam_ref, info_ref, *, n, max_sweeps):
+def _kernel(
+    q_ref,
+    w_ref,
+    v_ref,
+    lam0_ref,
+    qlam0_ref,
+    par_ref,
+    lam_ref,
+    info_ref,
+    *,
+    n,
+    max_sweeps,
+    active_sweeps,
+    active_size,
+):
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plgpu
 
@@ -49,22 +63,64 @@ def _kernel(q_ref, w_ref, v_ref, lam0_ref, qlam0_ref, par_ref, lam_ref, info_ref
         i = jnp.minimum(i, n - 1)
         return plgpu.load(q_ref.at[pl.ds(i * n, width)], mask=in_row, other=0.0)
 
-    def coordinate(i, carry):
-        lam, qlam, rows, change = carry
-        rows = (*rows, row(i + AHEAD))
-        here = iota == i
+    def step(i, q_row, lam, qlam, change):
+        here = iota == i.astype(jnp.int32)
         lam_i = jnp.sum(jnp.where(here, lam, 0.0))
         u_i = jnp.sum(jnp.where(here, lam - w * qlam + v, 0.0))
         delta = jnp.maximum(u_i, 0.0) - lam_i
         lam = jnp.where(here, lam_i + delta, lam)
-        return lam, qlam + delta * rows[0], rows[1:], jnp.maximum(change, jnp.abs(delta))
+        return lam, qlam + delta * q_row, jnp.maximum(change, jnp.abs(delta))
 
-    def sweep(carry):
-        lam, qlam, _, k = carry
+    def coordinate(i, carry):
+        lam, qlam, rows, change = carry
+        rows = (*rows, row(i + AHEAD))
+        lam, qlam, change = step(i, rows[0], lam, qlam, change)
+        return lam, qlam, rows[1:], change
+
+    def full_sweep(lam, qlam):
         rows = tuple(row(j) for j in range(AHEAD))
         lam, qlam, _, change = jax.lax.fori_loop(
             0, n, coordinate, (lam, qlam, rows, jnp.zeros((), dtype))
         )
+        return lam, qlam, change
+
+    def active_sweeps_of(lam, qlam):
+        # The first ``active_size`` support vectors by index, as a list.
+        def collect(i, carry):
+            idx, count = carry
+            take = (jnp.sum(jnp.where(iota == i, lam, 0.0)) > 0) & (count < active_size)
+            idx = jnp.where((iota == count) & take, jnp.asarray(i, jnp.int32), idx)
+            return idx, count + take.astype(jnp.int32)
+
+        idx, count = jax.lax.fori_loop(
+            0, n, collect, (jnp.zeros((width,), jnp.int32), jnp.zeros((), jnp.int32))
+        )
+
+        def active_step(j, carry):
+            lam, qlam, change = carry
+            i = jnp.sum(jnp.where(iota == j.astype(jnp.int32), idx, 0))
+            return step(i, row(i), lam, qlam, change)
+
+        def sweep(carry):
+            lam, qlam, _, k = carry
+            lam, qlam, change = jax.lax.fori_loop(
+                0, count, active_step, (lam, qlam, jnp.zeros((), dtype))
+            )
+            return lam, qlam, change, k + 1
+
+        def more(carry):
+            _, _, change, k = carry
+            return (k < active_sweeps) & (change > tol)
+
+        init = (lam, qlam, jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
+        lam, qlam, _, _ = jax.lax.while_loop(more, sweep, init)
+        return lam, qlam
+
+    def round_(carry):
+        lam, qlam, _, k = carry
+        if active_sweeps > 0:
+            lam, qlam = active_sweeps_of(lam, qlam)
+        lam, qlam, change = full_sweep(lam, qlam)
         return lam, qlam, change, k + 1
 
     def not_done(carry):
@@ -72,24 +128,37 @@ def _kernel(q_ref, w_ref, v_ref, lam0_ref, qlam0_ref, par_ref, lam_ref, info_ref
         return (k < max_sweeps) & (change > tol)
 
     init = (lam0_ref[...], qlam0_ref[...], jnp.asarray(jnp.inf, dtype), jnp.zeros((), jnp.int32))
-    lam, _, change, k = jax.lax.while_loop(not_done, sweep, init)
+    lam, _, change, k = jax.lax.while_loop(not_done, round_, init)
     lam_ref[...] = lam
     info_ref[0] = k.astype(dtype)
     info_ref[1] = change
 
 
-def sor(Q, w, v, lam0, tol_abs, max_sweeps: int, interpret: bool | None = None):
-    """Projected SOR sweeps until the largest |Δλ_i| of a sweep is ≤ ``tol_abs``.
+def sor(
+    Q,
+    w,
+    v,
+    lam0,
+    tol_abs,
+    max_sweeps: int,
+    active_sweeps: int = 0,
+    active_size: int = 1,
+    interpret: bool | None = None,
+):
+    """Projected SOR sweeps until the largest |Δλ_i| of a sweep is ≤ ``tol_abs``, each
+    full sweep preceded by at most ``active_sweeps`` sweeps over the first
+    ``active_size`` support vectors (``jcps.pubsve``'s module docstring).
 
     Args:
         Q: [n, n] symmetric, zero on masked rows and columns.
         w, v: [n] the step's scale ω/Q_ii and offset ω r_i/Q_ii (0 where masked).
         lam0: [n] the start (0 where masked); tol_abs: the stopping threshold.
-        max_sweeps: the sweep budget.
+        max_sweeps: the budget of full sweeps.
+        active_sweeps, active_size: the sweeps over the support vectors (static).
         interpret: run in Pallas's interpreter (default: when not on a GPU).
 
     Returns:
-        ``(λ [n], sweeps used, largest |Δλ_i| of the last sweep)``.
+        ``(λ [n], full sweeps used, largest |Δλ_i| of the last full sweep)``.
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plgpu
@@ -107,7 +176,13 @@ def sor(Q, w, v, lam0, tol_abs, max_sweeps: int, interpret: bool | None = None):
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
     call = pl.pallas_call(
-        functools.partial(_kernel, n=n, max_sweeps=max_sweeps),
+        functools.partial(
+            _kernel,
+            n=n,
+            max_sweeps=max_sweeps,
+            active_sweeps=active_sweeps,
+            active_size=active_size,
+        ),
         out_shape=(
             jax.ShapeDtypeStruct((width,), dtype),
             jax.ShapeDtypeStruct((2,), dtype),

@@ -19,7 +19,7 @@ from jcps.schema import PubsveHyper, Static
 
 
 class Info(NamedTuple):
-    pubsve_sweeps: Int[Array, ""]  # SOR sweeps used
+    pubsve_sweeps: Int[Array, ""]  # full SOR sweeps used
     pubsve_n_sv: Int[Array, ""]  # support vectors
     pubsve_overflow: Int[Array, ""]  # support vectors dropped for lack of capacity
     pubsve_violation: Float[Array, ""]  # max (r_i − V̂(s_i)) / range(r) on its data
@@ -58,5 +58,7 @@ def fit(
         settings.tol,
         settings.max_sweeps,
         impl=settings.impl,
+        active_sweeps=settings.active_sweeps,
+        active_size=settings.active_size,
     )
     return model, gamma, Info(info.sweeps, info.n_sv, info.overflow, info.violation)

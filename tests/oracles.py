@@ -83,28 +83,41 @@ def rbf(gamma, x, y):
     return np.exp(-gamma * ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1))
 
 
-def sor_pubsve(s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None):
+def sor_pubsve(
+    s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None, active_sweeps=0, active_size=32
+):
     """Projected SOR on the PUBSVE dual, one coordinate at a time in Python (SPEC §3).
 
-    Returns (λ, shift, sweeps)."""
+    With ``active_sweeps`` > 0, before each full sweep up to that many sweeps over the
+    first ``active_size`` support vectors (λ_i > 0) until one changes λ by ≤ tol.
+    Returns (λ, shift, full sweeps)."""
     shift = r.min()
     rs = r - shift
     Q = rbf(gamma, s, s) + 1.0 / H
     lam = np.zeros(len(r)) if lam0 is None else np.maximum(lam0, 0.0).copy()
     Qlam = Q @ lam
     scale = max(rs.max(), 1e-30)
-    sweeps = 0
-    while sweeps < max_sweeps:
-        sweeps += 1
+
+    def sweep(coordinates):
+        nonlocal Qlam
         change = 0.0
-        for i in range(len(r)):
+        for i in coordinates:
             new = max(0.0, lam[i] - omega * (Qlam[i] - rs[i]) / Q[i, i])
             delta = new - lam[i]
             if delta != 0.0:
                 lam[i] = new
                 Qlam += delta * Q[:, i]
                 change = max(change, abs(delta))
-        if change <= tol * scale:
+        return change
+
+    sweeps = 0
+    while sweeps < max_sweeps:
+        active = np.flatnonzero(lam > 0)[:active_size]
+        for _ in range(active_sweeps if len(active) else 0):
+            if sweep(active) <= tol * scale:
+                break
+        sweeps += 1
+        if sweep(range(len(r))) <= tol * scale:
             break
     return lam, shift, sweeps
 

@@ -84,9 +84,13 @@ def test_ask_tell_equals_the_batched_runner(method, selection):
         np.testing.assert_allclose(
             [x[name] for x in metrics], np.asarray(getattr(m.method, name)), rtol=1e-7, atol=1e-9
         )
-    np.testing.assert_allclose(learner.policy.W, np.asarray(state.method.policy.W), rtol=1e-9)
+    # Two compilations of the same float64 maths: rounding-level differences only
+    # (PUBSVE's active sweeps left 6e-13 on one entry of W, relative 1.3e-9).
     np.testing.assert_allclose(
-        learner.policy.Sigma, np.asarray(state.method.policy.Sigma), rtol=1e-9
+        learner.policy.W, np.asarray(state.method.policy.W), rtol=1e-9, atol=1e-11
+    )
+    np.testing.assert_allclose(
+        learner.policy.Sigma, np.asarray(state.method.policy.Sigma), rtol=1e-9, atol=1e-11
     )
     assert learner.n_updates_done == U and learner.episodes_done == U * UE
 

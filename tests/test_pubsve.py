@@ -154,10 +154,30 @@ def test_pallas_kernel_stops_at_the_sweep_budget():
     rng = np.random.default_rng(3)
     s = jnp.asarray(rng.uniform(size=(20, 1)))
     r = jnp.asarray(rng.normal(size=20))
-    _, info = pubsve.fit(s, r, jnp.ones(20, bool), 1.0, 50.0, tol=0.0, max_sweeps=3, impl="pallas")
-    _, ref_info = pubsve.fit(s, r, jnp.ones(20, bool), 1.0, 50.0, tol=0.0, max_sweeps=3, impl="xla")
+
+    def solve(impl, active_sweeps):
+        return pubsve.fit(
+            s,
+            r,
+            jnp.ones(20, bool),
+            1.0,
+            50.0,
+            tol=0.0,
+            max_sweeps=3,
+            impl=impl,
+            active_sweeps=active_sweeps,
+        )
+
+    # Plain SOR: the same arithmetic in the same order.
+    (_, info), (_, ref_info) = solve("pallas", 0), solve("xla", 0)
     assert int(info.sweeps) == 3
     np.testing.assert_allclose(float(info.max_change), float(ref_info.max_change), rtol=1e-9)
+    # With active-set sweeps the loop works on a gathered block of Q and the kernel on
+    # all of Qλ: the same iterates, rounded differently (max_change is ~2e-11 here).
+    (m, info), (ref_m, ref_info) = solve("pallas", 50), solve("xla", 50)
+    assert int(info.sweeps) == int(ref_info.sweeps) == 3
+    np.testing.assert_allclose(np.asarray(m.lam), np.asarray(ref_m.lam), rtol=0, atol=1e-9)
+    assert abs(float(info.max_change) - float(ref_info.max_change)) < 1e-12
 
 
 def test_unknown_impl_is_refused():
@@ -182,3 +202,98 @@ def test_impl_is_explicit_and_auto_follows_the_backend(monkeypatch):
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5)
     assert len(calls) == (2 if pubsve.default_impl(jax.default_backend()) == "pallas" else 1)
     assert pubsve.default_impl("gpu") == "pallas" and pubsve.default_impl("cpu") == "xla"
+
+
+@pytest.mark.parametrize("active_size", [32, 2])
+def test_active_sweeps_converge_to_the_qp_solution(active_size):
+    """Active-set sweeps change the path, not the fixed point: run to tolerance they
+    give SLSQP's V̂, also where fewer support vectors fit the active list than exist
+    (those then move in the full sweeps only)."""
+    rng = np.random.default_rng(11)
+    n = 60
+    s = rng.uniform(size=(n, 2))
+    r = -3 * ((s - 0.4) ** 2).sum(1) - 0.3 * rng.exponential(size=n)
+    ref, _ = primal_reference(s, r, 100.0, 5.0)
+    model, info = pubsve.fit(
+        jnp.asarray(s),
+        jnp.asarray(r),
+        jnp.ones(n, bool),
+        100.0,
+        5.0,
+        tol=1e-11,
+        max_sweeps=50000,
+        active_sweeps=50,
+        active_size=active_size,
+    )
+    assert int(info.n_sv) > 2  # the small list does leave support vectors out
+    test = rng.uniform(size=(100, 2))
+    np.testing.assert_allclose(
+        np.asarray(pubsve.predict(model, jnp.asarray(test))), ref(test), atol=1e-5
+    )
+
+
+def test_active_sweeps_get_closer_for_the_same_full_sweeps():
+    """The point of version 2: at a budget of 5 full sweeps on an ill-conditioned
+    float32 problem (264 samples in 1-D, γ as the paper's rule gives), active sweeps
+    leave V̂ closer to the converged fit than plain SOR does."""
+    rng = np.random.default_rng(5)
+    n = 264
+    s = rng.uniform(size=(n, 1))
+    r = -np.abs(np.sin(6 * s[:, 0])) - 0.5 * rng.exponential(size=n)
+    gamma = float(pubsve.kernel_width(jnp.asarray(s), jnp.ones(n, bool)))
+    args = (jnp.asarray(s), jnp.asarray(r), jnp.ones(n, bool), 100.0, gamma)
+    with jax.enable_x64(True):
+        exact, _ = pubsve.fit(*args, tol=1e-12, max_sweeps=100000)
+        v_exact = np.asarray(pubsve.predict(exact, args[0]))
+    span = r.max() - r.min()
+    f32 = [
+        jnp.asarray(a, jnp.float32) if isinstance(a, jax.Array) and a.dtype != bool else a
+        for a in args
+    ]
+
+    def error(active_sweeps):
+        m, _ = pubsve.fit(*f32, tol=1e-4, max_sweeps=5, active_sweeps=active_sweeps)
+        return np.max(np.abs(np.asarray(pubsve.predict(m, f32[0])) - v_exact)) / span
+
+    assert error(50) < 0.5 * error(0)
+
+
+@pytest.mark.parametrize(
+    "kw", [dict(active_sweeps=-1), dict(active_size=0), dict(max_sweeps=0), dict(active_sweeps=1.5)]
+)
+def test_bad_budgets_are_refused_by_name(kw):
+    name = next(iter(kw))
+    with pytest.raises(ValueError, match=name):
+        pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, **kw)
+
+
+@pytest.mark.parametrize("impl", ["xla", "pallas"])
+def test_budgeted_solve_matches_the_numpy_sweeps(impl):
+    """A budget that stops far from convergence (5 full sweeps, 50 active sweeps each),
+    float64: the same iterates as the one-coordinate-at-a-time NumPy oracle."""
+    from tests.oracles import sor_pubsve
+
+    rng = np.random.default_rng(2)
+    n = 80
+    s = rng.uniform(size=(n, 1))
+    r = -np.abs(np.sin(6 * s[:, 0])) - 0.5 * rng.exponential(size=n)
+    lam0 = np.where(rng.uniform(size=n) < 0.2, rng.uniform(0, 0.5, n), 0.0)
+    lam_ref, _, sweeps_ref = sor_pubsve(
+        s, r, 100.0, 3.0, tol=1e-4, max_sweeps=5, lam0=lam0, active_sweeps=50, active_size=4
+    )
+    with jax.enable_x64(True):
+        model, info = pubsve.fit(
+            jnp.asarray(s),
+            jnp.asarray(r),
+            jnp.ones(n, bool),
+            100.0,
+            3.0,
+            tol=1e-4,
+            max_sweeps=5,
+            lam0=jnp.asarray(lam0),
+            impl=impl,
+            active_sweeps=50,
+            active_size=4,
+        )
+    assert int(info.sweeps) == sweeps_ref
+    np.testing.assert_allclose(np.asarray(model.lam), lam_ref, rtol=0, atol=1e-9)

@@ -74,12 +74,14 @@ def _solver_versions_of(monkeypatch, stored) -> dict:
     """Set the solvers' versions to those a stored file records (its manifest entry)."""
     import json
 
-    from jcps import creps, svr
+    from jcps import creps, pubsve, svr
 
     entry = json.loads(str(stored["manifest_entry"]))
     for module, name in ((creps, "creps"), (svr, "svr")):
         if name in entry["numerics"]:
             monkeypatch.setattr(module, "VERSION", entry["numerics"][name])
+    # PUBSVE's version 1 is recorded by its absence (runner.numerics)
+    monkeypatch.setattr(pubsve, "VERSION", entry["numerics"].get("pubsve", 1))
     return entry
 
 
