@@ -129,8 +129,11 @@ def bench_arm(batches: tuple[int, ...] = (256,)) -> dict:
     )
 
 
-def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: int = 50) -> dict:
-    """One PUBSVE update (64 carried + 200 new samples, ``n_sweeps`` SOR sweeps) and one
+def bench_kernels(
+    n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: int | None = None
+) -> dict:
+    """One PUBSVE update (64 carried + 200 new samples, the runs' SOR budget: ``n_sweeps``
+    full sweeps, default ``PubsveSettings``'s, each after its active-set sweeps) and one
     SVR fit (``n_svr`` points, 1-D, default landmarks, ``n_iter`` ADMM steps), each
     vmapped over ``n_runs`` runs, with the bytes each must move at least."""
     import jax.numpy as jnp
@@ -147,6 +150,8 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
     def fit_svr(s, y, mask):
         return svr.fit(s, y, mask, 3.3, 1.0, 0.1, n_iter, None, landmarks)[0].w
 
+    settings = schema.PubsveSettings()
+    n_sweeps = settings.max_sweeps if n_sweeps is None else n_sweeps
     cap, k = 64, 200
     carried = jax.vmap(lambda s, r: pubsve.fit(s, r, jnp.ones(cap, bool), 100.0, 3.3)[0])(
         s[:, :cap], y[:, :cap]
@@ -155,7 +160,18 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
     def fit_pubsve(impl):
         def fit(up, s_new, r_new):
             model, info = pubsve.incremental_fit(
-                up, s_new, r_new, jnp.ones(k, bool), 100.0, 3.3, 1.0, 0.0, n_sweeps, impl
+                up,
+                s_new,
+                r_new,
+                jnp.ones(k, bool),
+                100.0,
+                3.3,
+                1.0,
+                0.0,
+                n_sweeps,
+                impl,
+                settings.active_sweeps,
+                settings.active_size,
             )
             return model.lam, info.sweeps
 
@@ -189,7 +205,8 @@ def bench_kernels(n_runs: int, n_svr: int = 5000, n_iter: int = 50, n_sweeps: in
     # SVR: every ADMM step reads the n x (m+1) matrix [Z 1] twice (x- and y-products).
     out["svr"]["min_bytes"] = n_runs * n_iter * 2 * n_svr * (m + 1) * 4
     # PUBSVE: every coordinate step reads row i of Q (n floats; Qλ and λ can stay in
-    # registers, as the Pallas kernel keeps them), so a sweep reads Q once.
+    # registers, as the Pallas kernel keeps them), so a full sweep reads Q once (the
+    # active-set sweeps read more: this floor counts the full sweeps only).
     n = cap + k
     for name in ("pubsve", "pubsve_xla"):
         if name in out:
