@@ -211,3 +211,30 @@ def test_context_selection_runs_episode_by_episode(selection, intrinsic):
         np.testing.assert_allclose(
             np.asarray(batched.test_error[i]), np.asarray(single.test_error), rtol=1e-7, atol=1e-9
         )
+
+
+def test_numerics_hash_pubsve_where_it_is_fitted(monkeypatch):
+    """A configuration's hash carries PUBSVE's version and budget exactly where its
+    arrays depend on them: aC-REPS and D-UCB fit V̂, C-REPS with uniform contexts does
+    not. Version 1 is recorded by the keys' absence (the stored results' hashes)."""
+    from jcps import pubsve
+    from jcps.features import FeatureSpec
+
+    def numerics(method, selection="uniform", **settings):
+        static = schema.make_static(
+            FeatureSpec("quadratic", 1),
+            n_updates=2,
+            update_every=10,
+            method=method,
+            context_selection=selection,
+            **settings,
+        )
+        return runner.numerics(static)
+
+    assert "pubsve" not in numerics("creps")
+    for method, selection in (("acreps", "uniform"), ("creps", "active")):
+        got = numerics(method, selection)
+        assert got["pubsve"] == pubsve.VERSION and got["pubsve_max_sweeps"] == 5
+        assert numerics(method, selection, pubsve_active_sweeps=0) != got
+    monkeypatch.setattr(pubsve, "VERSION", 1)
+    assert "pubsve" not in numerics("acreps")
