@@ -67,17 +67,21 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     device = jax.devices()[0]
     out = {"device": device.device_kind, "platform": device.platform, "runs": args.runs}
+
+    def save():  # after every row: a device call cut short keeps what it measured
+        if args.out:
+            with open(args.out, "w") as f:
+                f.write(json.dumps(out, indent=1))
+
     out["kernels"] = kernels(args.runs)
-    out["runner"] = {
-        f"{env}/{method}": runner_per_update(args.runs, env, method)
-        for env in ("rastrigin", "catapult")
-        for method in ("creps", "acreps")
-    }
-    text = json.dumps(out, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
+    print(json.dumps(out["kernels"]), flush=True)
+    save()
+    out["runner"] = {}
+    for env in ("catapult", "rastrigin"):
+        for method in ("creps", "acreps"):
+            out["runner"][f"{env}/{method}"] = row = runner_per_update(args.runs, env, method)
+            print(f"{env}/{method}: {json.dumps(row)}", flush=True)
+            save()
     return 0
 
 
