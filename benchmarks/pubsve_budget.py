@@ -55,23 +55,24 @@ def capture(env_name: str, n_runs: int, n_episodes: int) -> list[np.ndarray]:
     return [np.stack([p[i] for p in store]) for i in range(6)]
 
 
-def _problem(s, r, mask, H, gamma, lam0):
-    from jcps.kernels import rbf
-
-    shift = jnp.min(jnp.where(mask, r, jnp.inf))
-    rs = jnp.where(mask, r - shift, 0.0)
-    Q = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s) + 1.0 / H, 0.0)
-    diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
-    return Q, rs, diag, jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0), jnp.max(rs)
-
-
 def solver(full: int, active: int, tol: float):
+    """V̂ on each problem's own samples after ``pubsve.fit`` with this budget."""
     from jcps import pubsve
 
     def solve(s, r, mask, H, gamma, lam0):
-        Q, rs, diag, lam, scale = _problem(s, r, mask, H, gamma, lam0)
-        lam, _, _ = pubsve._sor_xla(Q, rs, diag, mask, lam, 1.0, tol * scale, full, active, 32)
-        return Q @ lam
+        model, _ = pubsve.fit(
+            s,
+            r,
+            mask,
+            H,
+            gamma,
+            tol=tol,
+            max_sweeps=full,
+            lam0=lam0,
+            impl="xla",
+            active_sweeps=active,
+        )
+        return pubsve.predict(model, s)
 
     return jax.jit(jax.vmap(solve))
 

@@ -19,9 +19,11 @@ yet a sweep spends a sequential step on each. So before every full sweep the sol
 sweeps the current support vectors only (λ_i > 0, the first ``active_size`` of them
 by index), with the same coordinate rule, at most ``active_sweeps`` times or until
 such a sweep changes λ by at most ``tol``; the full sweep that follows re-admits
-every coordinate and decides convergence. On the Rastrigin's and the catapult's
-aC-REPS problems, 5 full sweeps with 50 active sweeps each come 3x closer to the
-converged V̂ than 50 plain sweeps, in a quarter of the time (docs/decisions.md).
+every coordinate and decides convergence. On PUBSVE problems from aC-REPS runs on
+the Rastrigin, 5 full sweeps with 50 active sweeps each left V̂ as close to the
+converged fit as 200 plain sweeps (the median deviation 3.6x smaller than after 50
+plain sweeps, the largest 1.8x), in a quarter of the time of 50 plain sweeps
+(``python -m benchmarks.pubsve_budget``; docs/decisions.md).
 ``active_sweeps = 0`` is plain SOR (version 1).
 
 Incremental training (paper §3.3): ``incremental_fit`` trains on the new samples
@@ -41,6 +43,7 @@ Example:
 from __future__ import annotations
 
 from functools import partial
+from numbers import Integral
 from typing import NamedTuple
 
 import jax
@@ -150,7 +153,7 @@ def _check_static(max_sweeps, active_sweeps, active_size) -> None:
         ("active_sweeps", active_sweeps, 0),
         ("active_size", active_size, 1),
     ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
             raise ValueError(f"pubsve: {name} must be an integer >= {low}, got {value!r}")
 
 
