@@ -9,6 +9,7 @@ paper-scale update is latency, not arithmetic: these rows say which step costs i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 
@@ -39,17 +40,48 @@ def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
         R = -(jnp.sum(phi, -1) ** 2) + 0.1 * jax.random.normal(k2, (n_runs, n))
         mask = jnp.ones((n_runs, n), bool)
         H = jnp.einsum("bnf,bng->bfg", phi, phi)[:, :F, :F] + jnp.eye(F)
+        small = phi[:, :F, :F]
         row = {
             "svd": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), phi),
+            "householder_svd": _time(jax.vmap(creps.householder_svd), phi),
+            "svd_small": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), small),
             "qr": _time(jax.vmap(lambda p: jnp.linalg.qr(p)), phi),
             "eigh": _time(jax.vmap(jnp.linalg.eigh), H),
             "cholesky": _time(jax.vmap(jnp.linalg.cholesky), H),
         }
-        for iters in (1, 20):
-            solve = jax.vmap(lambda R, p, m, it=iters: creps.solve_dual(R, p, m, 1.0, n_iter=it))
-            row[f"solve_dual_{iters}"] = _time(solve, R, phi, mask)
+        for route, thin_svd in _routes().items():
+            with _basis(thin_svd):
+                for iters in (1, 20):
+                    solve = jax.vmap(
+                        lambda R, p, m, it=iters: creps.solve_dual(R, p, m, 1.0, n_iter=it)
+                    )
+                    row[f"solve_dual_{iters}{route}"] = _time(solve, R, phi, mask)
         out[f"F={F}"] = row
     return out
+
+
+def _routes() -> dict:
+    """The C-REPS basis routes compared: jcps's (``creps.thin_svd``), and the SVD of
+    the tall matrix (what jcps used on every platform before; cuSOLVER on a GPU)."""
+    from jcps import creps
+
+    return {
+        "": creps.thin_svd,
+        " (tall svd)": lambda A: tuple(jnp.linalg.svd(A, full_matrices=False)),
+    }
+
+
+@contextlib.contextmanager
+def _basis(thin_svd):
+    from jcps import creps
+
+    saved, creps.thin_svd = creps.thin_svd, thin_svd
+    jax.clear_caches()  # solve_dual is jitted: its cached trace has the old route
+    try:
+        yield
+    finally:
+        creps.thin_svd = saved
+        jax.clear_caches()
 
 
 def runner_per_update(n_runs: int, env_name: str, method: str, n_updates: int = 40) -> dict:
@@ -77,10 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(out["kernels"]), flush=True)
     save()
     out["runner"] = {}
-    for env in ("catapult", "rastrigin"):
-        for method in ("creps", "acreps"):
-            out["runner"][f"{env}/{method}"] = row = runner_per_update(args.runs, env, method)
-            print(f"{env}/{method}: {json.dumps(row)}", flush=True)
+    for env, method in (("catapult", "creps"), ("rastrigin", "creps"), ("catapult", "acreps")):
+        for route, thin_svd in _routes().items():
+            with _basis(thin_svd):
+                row = runner_per_update(args.runs, env, method)
+            out["runner"][f"{env}/{method}{route}"] = row
+            print(f"{env}/{method}{route}: {json.dumps(row)}", flush=True)
             save()
     return 0
 

@@ -146,7 +146,7 @@ def _standardise(R, phi, mask, eta_min) -> _Standardised:
     # off to ~1e3 and A = R − ψν lost the digits that set KL (|KL − ε| up to 0.24).
     phi_m = jnp.where(mask[:, None], phi, 0.0)
     phi_m = jnp.where(mask[:, None], phi_m - jnp.sum(phi_m, axis=0) / n, 0.0)
-    U, S, Vt = jnp.linalg.svd(phi_m, full_matrices=False)
+    U, S, Vt = thin_svd(phi_m)
     keep = S > 1e-6 * jnp.maximum(S[0], jnp.finfo(dtype).tiny)
     psi = jnp.where(keep, U * jnp.sqrt(n), 0.0)
     # R → R − m − ψc (the least-squares baseline) is the exact shift ν → ν − c of
@@ -176,6 +176,46 @@ def _standardise(R, phi, mask, eta_min) -> _Standardised:
     # spreads above ~1e22), so that A/η stays finite (results below that are unchanged)
     eta_lo = jnp.maximum(eta_min / pow2 / scale, 1e-30)
     return _Standardised(n, psi, keep, S, Vt, Rz, c, scale, pow2, eta_lo)
+
+
+def thin_svd(A: Float[Array, "n F"]):
+    """A = U diag(S) Vᵀ, U [n, k] orthonormal, S descending, k = min(n, F).
+
+    On the CPU LAPACK's SVD. On accelerators a Householder QR written in jnp (F
+    reflectors, unrolled: every batch element at once) followed by the SVD of the
+    small F × F factor R: cuSOLVER computes the SVD of a tall matrix one batch
+    element at a time, with the full n × n U (``benchmarks/update_cost.py`` measures
+    both). The two agree to rounding: Householder QR is backward stable, and U = Q U_R.
+    """
+    return jax.lax.platform_dependent(
+        A,
+        cpu=lambda A: tuple(jnp.linalg.svd(A, full_matrices=False)),
+        default=householder_svd,
+    )
+
+
+def householder_svd(A: Float[Array, "n F"]):
+    """Thin SVD through a Householder QR in jnp: A = Q R, R = U_R S Vᵀ, U = Q U_R."""
+    n, F = A.shape
+    if n < F:  # fewer samples than features: A is small, and its U is n × n
+        return tuple(jnp.linalg.svd(A, full_matrices=False))
+    rows = jnp.arange(n)
+    R = A
+    reflectors = []
+    for k in range(F):
+        x = jnp.where(rows >= k, R[:, k], 0.0)
+        norm = jnp.sqrt(jnp.sum(x**2))
+        alpha = jnp.where(x[k] >= 0, -norm, norm)
+        v = x.at[k].add(-alpha)
+        vv = jnp.sum(v**2)
+        beta = jnp.where(vv > 0, 2.0 / jnp.where(vv > 0, vv, 1.0), 0.0)
+        R = R - (beta * v)[:, None] * (v @ R)[None, :]
+        reflectors.append((v, beta))
+    Q = jnp.eye(n, F, dtype=A.dtype)
+    for v, beta in reversed(reflectors):
+        Q = Q - (beta * v)[:, None] * (v @ Q)[None, :]
+    U_R, S, Vt = jnp.linalg.svd(jnp.triu(R[:F]), full_matrices=False)
+    return Q @ U_R, S, Vt
 
 
 def _derivatives(x, z: _Standardised, mask, epsilon):

@@ -95,6 +95,12 @@ def write(folder, **kwargs) -> None:
     results.save_npz(Path(folder) / "iterations.npz", **data)
 
 
+def write_on_cpu(folder) -> None:
+    """``write`` in a fresh process (``jcps.reproduce``'s workers) on the CPU."""
+    jax.config.update("jax_platforms", "cpu")
+    write(folder)
+
+
 def arm_best_run(folder: Path) -> dict | None:
     """The arm run whose policy Fig. 4(a) shows learned: of each method's picked
     configuration (the selection protocol, as in Fig. 4(b)), the run with the

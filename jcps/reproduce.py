@@ -28,14 +28,22 @@ ROOT = Path(__file__).resolve().parent.parent
 class _FigureJobs:
     """``figures.FIGURES`` entries drawn in worker processes once their folders are final."""
 
-    def __init__(self, root: Path, running: set[str]):
-        self.root, self.running, self.done = root, running, set()
+    def __init__(self, root: Path, running: set[str], compute: dict | None = None):
+        """``compute``: folder → (fn, args); ``fn(*args)`` writes the folder in a
+        worker, and the figures that read it wait for that job."""
+        compute = compute or {}
+        self.root, self.running, self.done = root, running | set(compute), set()
         context = multiprocessing.get_context("spawn")  # no fork of a process running XLA
         self.pool = ProcessPoolExecutor(max_workers=2, mp_context=context)
         self.jobs: dict[int, object] = {}
+        self.computing = {f: self.pool.submit(fn, *args) for f, (fn, args) in compute.items()}
         self._submit_ready()
 
     def _submit_ready(self) -> None:
+        for folder, job in self.computing.items():
+            if job.done():
+                job.result()  # its error, if any, here
+                self.done.add(folder)
         for i in range(len(figures.FIGURES)):
             waiting = figures.entry_folders(i) & (self.running - self.done)
             if i not in self.jobs and not waiting:
@@ -51,6 +59,8 @@ class _FigureJobs:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
     def wait(self) -> list[Path]:
+        for job in self.computing.values():
+            job.result()
         self.done |= self.running
         self._submit_ready()
         try:
@@ -96,14 +106,16 @@ def main(argv: list[str] | None = None) -> int:
         sweep.start_experiment(e, out, resume=True, pool=pool)
         for e, out in zip(exps, outs, strict=True)
     ]
-    illustrations.write(root / "pubsve_toy")
-    timing = {"set_up_s": time.perf_counter() - t0, "experiments_s": {}}
     # Figures are drawn in worker processes as soon as the results they read are
     # final, while later experiments run (matplotlib holds the GIL; processes do not).
+    # Fig. 1's toy fits are computed there too, on the CPU: in this process they
+    # shared the GIL with the compile threads' tracing (an H100: 87 s of set-up).
     running = {str(out.relative_to(root)) for out in outs}
     if "arm" not in running and (root / "arm" / "manifest.json").exists():
         illustrations.write_arm_throws(root / "arm")  # stored results, none run now
-    drawing = _FigureJobs(root, running)
+    toy = (illustrations.write_on_cpu, (root / "pubsve_toy",))
+    drawing = _FigureJobs(root, running, compute={"pubsve_toy": toy})
+    timing = {"set_up_s": time.perf_counter() - t0, "experiments_s": {}}
     try:
         for exp, finish, out in zip(exps, finishers, outs, strict=True):
             t = time.perf_counter()

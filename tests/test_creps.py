@@ -170,3 +170,48 @@ def test_float32_stops_at_rounding_level():
     )
     assert int(info.n_iter) < 20
     assert abs(float(info.kl) - 1.0) < 1e-4
+
+
+@pytest.mark.parametrize(("n", "F", "rank"), [(200, 11, 11), (200, 11, 6), (50, 3, 3), (7, 7, 5)])
+def test_householder_svd_matches_numpy(n, F, rank):
+    """The accelerators' route to the thin SVD (creps.thin_svd) against NumPy's LAPACK
+    SVD, float64, full-rank and rank-deficient, with zero rows (masked samples)."""
+    rng = np.random.default_rng(n + F + rank)
+    A = rng.normal(size=(n, rank)) @ rng.normal(size=(rank, F)) * np.logspace(0, 3, F)
+    A[: n // 4] = 0.0
+    U, S, Vt = (np.asarray(x) for x in jax.jit(creps.householder_svd)(jnp.asarray(A)))
+    S_ref = np.linalg.svd(A, compute_uv=False)
+    assert np.abs(S - S_ref).max() <= 1e-13 * S_ref[0]
+    assert np.abs(U.T @ U - np.eye(F)).max() < 1e-13
+    assert np.abs((U * S) @ Vt - A).max() < 1e-13 * np.abs(A).max()
+    # The same span: the projectors on the directions above the rank cut-off agree.
+    keep = S_ref > 1e-10 * S_ref[0]
+    U_ref = np.linalg.svd(A, full_matrices=False)[0][:, keep]
+    assert np.abs(U[:, keep] @ U[:, keep].T - U_ref @ U_ref.T).max() < 1e-12
+
+
+def test_accelerator_route_solves_the_same_dual(monkeypatch):
+    """Through the Householder route (the GPU's), the twelve float32 stalls of
+    tests/data/creps_dual_stalls.npz reach the float64 solution as the LAPACK route
+    (the CPU's) does: the KL bound to 1e-4 and the weights to 5e-4 (the LAPACK route's
+    largest deviation is 7.5e-5, the Householder route's 3.6e-4: both float32 rounding
+    on these nearly collinear features, whose weights collapse)."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "creps_dual_stalls.npz")
+    mask = jnp.ones(data["R"].shape[1], bool)
+
+    def batch(dtype):
+        solve_all = jax.jit(jax.vmap(lambda R, p: creps.solve_dual(R, p, mask, 2.0)))
+        return solve_all(data["R"].astype(dtype), data["phi"].astype(dtype))
+
+    d_ref = np.asarray(batch(np.float64)[0].d)
+    routes = {"lapack": batch(np.float32)}
+    monkeypatch.setattr(creps, "thin_svd", creps.householder_svd)
+    jax.clear_caches()  # solve_dual is jitted: its cached trace has the CPU's route
+    routes["householder"] = batch(np.float32)
+    monkeypatch.undo()
+    jax.clear_caches()
+    for name, (sol, info) in routes.items():
+        assert np.abs(np.asarray(info.kl) - 2.0).max() < 1e-4, name
+        assert np.abs(np.asarray(sol.d) - d_ref).max() < 5e-4, name

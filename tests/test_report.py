@@ -273,3 +273,52 @@ def test_reproduce_draws_a_figure_once_the_folders_it_reads_are_final(monkeypatc
     jobs.finished("rastrigin")
     assert {outlook, index["fig2b_rastrigin_learning_curves"]} <= set(submitted)
     assert len(submitted) == len(set(submitted)) == len(figures.FIGURES)
+
+
+def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, tmp_path):
+    """Fig. 1's toy fits are computed in a worker process (``_FigureJobs``' compute): its
+    figure is handed out once that job is done, not before; a failed job raises."""
+    from jcps import figures, reproduce
+
+    submitted: list = []
+
+    class Job:
+        def __init__(self):
+            self.finished, self.error = False, None
+
+        def done(self):
+            return self.finished
+
+        def result(self):
+            if self.error:
+                raise self.error
+            return []  # a figure job's paths
+
+    toy = Job()
+
+    class Recorder:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def submit(self, fn, *args):
+            submitted.append(args[-1] if len(args) == 3 else fn)
+            return toy if len(args) == 1 else Job()
+
+        def shutdown(self, **kwargs):
+            pass
+
+    monkeypatch.setattr(reproduce, "ProcessPoolExecutor", Recorder)
+    fig1 = next(i for i, e in enumerate(figures.FIGURES) if e[3] == "fig1_pubsve_incremental")
+    toy_job = (reproduce.illustrations.write_on_cpu, (tmp_path / "pubsve_toy",))
+    jobs = reproduce._FigureJobs(tmp_path, {"rastrigin"}, compute={"pubsve_toy": toy_job})
+    assert fig1 not in submitted
+    jobs.finished("rastrigin")
+    assert fig1 not in submitted  # the toy job is still running
+    toy.finished = True
+    toy.error = RuntimeError("toy failed")
+    with pytest.raises(RuntimeError, match="toy failed"):
+        jobs.wait()
+    toy.error = None
+    jobs.jobs.clear()
+    jobs.wait()
+    assert fig1 in submitted
