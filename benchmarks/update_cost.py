@@ -105,17 +105,22 @@ def main(argv: list[str] | None = None) -> int:
             with open(args.out, "w") as f:
                 f.write(json.dumps(out, indent=1))
 
+    out["runner"] = {}
+
+    def runners(*cases):
+        for env, method in cases:
+            for route, thin_svd in _routes().items():
+                with _basis(thin_svd):
+                    row = runner_per_update(args.runs, env, method)
+                out["runner"][f"{env}/{method}{route}"] = row
+                print(f"{env}/{method}{route}: {json.dumps(row)}", flush=True)
+                save()
+
+    runners(("catapult", "creps"))  # the most telling row first
     out["kernels"] = kernels(args.runs)
     print(json.dumps(out["kernels"]), flush=True)
     save()
-    out["runner"] = {}
-    for env, method in (("catapult", "creps"), ("rastrigin", "creps"), ("catapult", "acreps")):
-        for route, thin_svd in _routes().items():
-            with _basis(thin_svd):
-                row = runner_per_update(args.runs, env, method)
-            out["runner"][f"{env}/{method}{route}"] = row
-            print(f"{env}/{method}{route}: {json.dumps(row)}", flush=True)
-            save()
+    runners(("rastrigin", "creps"), ("catapult", "acreps"))
     return 0
 
 
