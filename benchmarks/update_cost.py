@@ -2,7 +2,9 @@
 
 Times the linear algebra and the C-REPS dual of one update, each vmapped over
 ``--runs`` runs (float32, 200 training samples, F context features), on the default
-device, and the whole runner per update (C-REPS, update every 50). On a GPU a
+device, and the whole runner per update (update every 50: the catapult's and the
+Rastrigin's C-REPS, the catapult's aC-REPS), each with both of C-REPS's basis routes
+(``creps.thin_svd`` and the tall SVD it replaced on accelerators). On a GPU a
 paper-scale update is latency, not arithmetic: these rows say which step costs it.
 """
 
@@ -31,6 +33,7 @@ def _time(fn, *args, repeat: int = 5) -> float:
 
 def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
     from jcps import creps
+    from jcps.kernels import full_precision
 
     out = {}
     key = jax.random.key(0)
@@ -43,7 +46,7 @@ def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
         small = phi[:, :F, :F]
         row = {
             "svd": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), phi),
-            "householder_svd": _time(jax.vmap(creps.householder_svd), phi),
+            "householder_svd": _time(jax.vmap(full_precision(creps.householder_svd)), phi),
             "svd_small": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), small),
             "qr": _time(jax.vmap(lambda p: jnp.linalg.qr(p)), phi),
             "eigh": _time(jax.vmap(jnp.linalg.eigh), H),

@@ -178,6 +178,7 @@ def _standardise(R, phi, mask, eta_min) -> _Standardised:
     return _Standardised(n, psi, keep, S, Vt, Rz, c, scale, pow2, eta_lo)
 
 
+@full_precision  # TF32 products would lose the basis' orthogonality
 def thin_svd(A: Float[Array, "n F"]):
     """A = U diag(S) Vᵀ, U [n, k] orthonormal, S descending, k = min(n, F).
 
@@ -185,7 +186,10 @@ def thin_svd(A: Float[Array, "n F"]):
     reflectors, unrolled: every batch element at once) followed by the SVD of the
     small F × F factor R: cuSOLVER computes the SVD of a tall matrix one batch
     element at a time, with the full n × n U (``benchmarks/update_cost.py`` measures
-    both). The two agree to rounding: Householder QR is backward stable, and U = Q U_R.
+    both). The two agree to rounding in S and in the span of U (Householder QR is
+    backward stable, and U = Q U_R); U's columns may differ in sign, or by a rotation
+    where singular values repeat, which the dual does not see (it uses the span).
+    Entries are assumed O(1) (centred features): the column norms are not rescaled.
     """
     return jax.lax.platform_dependent(
         A,

@@ -96,9 +96,14 @@ def write(folder, **kwargs) -> None:
 
 
 def write_on_cpu(folder) -> None:
-    """``write`` in a fresh process (``jcps.reproduce``'s workers) on the CPU."""
-    jax.config.update("jax_platforms", "cpu")
-    write(folder)
+    """``write`` on the CPU, from a worker process (``jcps.reproduce``'s): where JAX has
+    not started yet, without starting an accelerator's backend at all."""
+    from jax._src import xla_bridge
+
+    if not xla_bridge.backends_are_initialized():
+        jax.config.update("jax_platforms", "cpu")
+    with jax.default_device(jax.devices("cpu")[0]):
+        write(folder)
 
 
 def arm_best_run(folder: Path) -> dict | None:

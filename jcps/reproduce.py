@@ -41,8 +41,9 @@ class _FigureJobs:
 
     def _submit_ready(self) -> None:
         for folder, job in self.computing.items():
-            if job.done():
-                job.result()  # its error, if any, here
+            # A failed job is raised by ``wait``, after every experiment has run: its
+            # figures wait for it, nothing else does.
+            if job.done() and job.exception() is None:
                 self.done.add(folder)
         for i in range(len(figures.FIGURES)):
             waiting = figures.entry_folders(i) & (self.running - self.done)
@@ -59,11 +60,11 @@ class _FigureJobs:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
     def wait(self) -> list[Path]:
-        for job in self.computing.values():
-            job.result()
-        self.done |= self.running
-        self._submit_ready()
         try:
+            for job in self.computing.values():
+                job.result()  # its error, if any, here
+            self.done |= self.running
+            self._submit_ready()
             return [p for i in sorted(self.jobs) for p in self.jobs[i].result()]
         finally:
             self.pool.shutdown()

@@ -209,9 +209,29 @@ def test_accelerator_route_solves_the_same_dual(monkeypatch):
     routes = {"lapack": batch(np.float32)}
     monkeypatch.setattr(creps, "thin_svd", creps.householder_svd)
     jax.clear_caches()  # solve_dual is jitted: its cached trace has the CPU's route
-    routes["householder"] = batch(np.float32)
-    monkeypatch.undo()
-    jax.clear_caches()
+    try:
+        routes["householder"] = batch(np.float32)
+    finally:
+        monkeypatch.undo()
+        jax.clear_caches()
+    # The patch took effect: the two routes round differently.
+    assert not np.array_equal(np.asarray(routes["householder"][0].d), routes["lapack"][0].d)
     for name, (sol, info) in routes.items():
         assert np.abs(np.asarray(info.kl) - 2.0).max() < 1e-4, name
         assert np.abs(np.asarray(sol.d) - d_ref).max() < 5e-4, name
+
+
+def test_thin_svd_lowers_to_each_platforms_route():
+    """Lowered for CUDA (possible on a CPU-only jaxlib), the basis is the Householder
+    route: cuSOLVER's SVD of the small 11 × 11 factor only, never a 200 × 200 U, and
+    every product at full precision (TF32 would break the basis); for the CPU, LAPACK's
+    SVD of the tall matrix."""
+    lowered = jax.jit(jax.vmap(creps.thin_svd)).trace(jnp.zeros((12, 200, 11), jnp.float32))
+    gpu = lowered.lower(lowering_platforms=("cuda",)).as_text()
+    cpu = lowered.lower(lowering_platforms=("cpu",)).as_text()
+    svd_calls = [line for line in gpu.splitlines() if "gesvdj" in line]
+    assert svd_calls and all("tensor<12x11x11xf32>" in line for line in svd_calls)
+    assert "200x200" not in gpu and "gesdd" not in gpu
+    dots = [line for line in gpu.splitlines() if "dot_general" in line]
+    assert dots and all("precision = [HIGHEST, HIGHEST]" in line for line in dots)
+    assert "lapack_sgesdd" in cpu and "gesvdj" not in cpu

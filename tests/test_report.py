@@ -294,6 +294,9 @@ def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, 
                 raise self.error
             return []  # a figure job's paths
 
+        def exception(self):
+            return self.error
+
     toy = Job()
 
     class Recorder:
@@ -316,9 +319,12 @@ def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, 
     assert fig1 not in submitted  # the toy job is still running
     toy.finished = True
     toy.error = RuntimeError("toy failed")
+    jobs.finished("catapult")  # a failed toy does not stop the experiments ...
+    assert fig1 not in submitted  # ... nor is its figure drawn
     with pytest.raises(RuntimeError, match="toy failed"):
-        jobs.wait()
+        jobs.wait()  # it is raised once every experiment has run
     toy.error = None
-    jobs.jobs.clear()
+    jobs.finished("arm")  # done now: its figure goes out, once
+    assert submitted.count(fig1) == 1
     jobs.wait()
-    assert fig1 in submitted
+    assert submitted.count(fig1) == 1
