@@ -367,7 +367,10 @@ def test_ctrl_c_ends_a_sweep_within_seconds(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "jcps.sweep", str(path), "--out", str(tmp_path / "r"), "--quiet"],
         cwd=Path(__file__).resolve().parent.parent,
-        env=os.environ | {"JAX_PLATFORMS": "cpu"},
+        # No persistent compilation cache (make test sets one): from a warm cache the
+        # whole sweep could end within the 6 s below, and there would be nothing to stop.
+        env={k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+        | {"JAX_PLATFORMS": "cpu"},
         stderr=subprocess.DEVNULL,
     )
     time.sleep(6)  # past the imports, inside the compilations
