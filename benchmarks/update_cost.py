@@ -45,9 +45,9 @@ def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
         H = jnp.einsum("bnf,bng->bfg", phi, phi)[:, :F, :F] + jnp.eye(F)
         small = phi[:, :F, :F]
         row = {
-            "svd": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), phi),
+            "svd": _time(jax.vmap(creps.direct_svd), phi),
             "householder_svd": _time(jax.vmap(full_precision(creps.householder_svd)), phi),
-            "svd_small": _time(jax.vmap(lambda p: jnp.linalg.svd(p, full_matrices=False)), small),
+            "svd_small": _time(jax.vmap(creps.direct_svd), small),
             "qr": _time(jax.vmap(lambda p: jnp.linalg.qr(p)), phi),
             "eigh": _time(jax.vmap(jnp.linalg.eigh), H),
             "cholesky": _time(jax.vmap(jnp.linalg.cholesky), H),
@@ -68,10 +68,7 @@ def _routes() -> dict:
     the tall matrix (what jcps used on every platform before; cuSOLVER on a GPU)."""
     from jcps import creps
 
-    return {
-        "": creps.thin_svd,
-        " (tall svd)": lambda A: tuple(jnp.linalg.svd(A, full_matrices=False)),
-    }
+    return {"": creps.thin_svd, " (tall svd)": creps.direct_svd}
 
 
 @contextlib.contextmanager

@@ -191,18 +191,19 @@ def thin_svd(A: Float[Array, "n F"]):
     where singular values repeat, which the dual does not see (it uses the span).
     Entries are assumed O(1) (centred features): the column norms are not rescaled.
     """
-    return jax.lax.platform_dependent(
-        A,
-        cpu=lambda A: tuple(jnp.linalg.svd(A, full_matrices=False)),
-        default=householder_svd,
-    )
+    return jax.lax.platform_dependent(A, cpu=direct_svd, default=householder_svd)
+
+
+def direct_svd(A: Float[Array, "n F"]):
+    """``jnp.linalg.svd``'s thin SVD as a tuple (the other route's output structure)."""
+    return tuple(jnp.linalg.svd(A, full_matrices=False))
 
 
 def householder_svd(A: Float[Array, "n F"]):
     """Thin SVD through a Householder QR in jnp: A = Q R, R = U_R S Vᵀ, U = Q U_R."""
     n, F = A.shape
     if n < F:  # fewer samples than features: A is small, and its U is n × n
-        return tuple(jnp.linalg.svd(A, full_matrices=False))
+        return direct_svd(A)
     rows = jnp.arange(n)
     R = A
     reflectors = []

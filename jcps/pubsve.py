@@ -186,12 +186,13 @@ def _fit(
     Q = jnp.where(mask[:, None] & mask[None, :], rbf(gamma, s, s) + 1.0 / H, 0.0)
     diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
     lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
+    active_size = min(active_size, n)
     if _resolve(impl) == "pallas":
         from jcps import sor_pallas
 
         w = jnp.where(mask, omega / diag, 0.0)
         lam, k, change = sor_pallas.sor(
-            Q, w, w * rs, lam, tol * scale, max_sweeps, active_sweeps, min(active_size, n)
+            Q, w, w * rs, lam, tol * scale, max_sweeps, active_sweeps, active_size
         )
     else:
         lam, k, change = _sor_xla(
@@ -204,7 +205,7 @@ def _fit(
             tol * scale,
             max_sweeps,
             active_sweeps,
-            min(active_size, n),
+            active_size,
         )
     model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
     # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (SPEC §3)

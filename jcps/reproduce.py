@@ -110,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     # Figures are drawn in worker processes as soon as the results they read are
     # final, while later experiments run (matplotlib holds the GIL; processes do not).
     # Fig. 1's toy fits are computed there too, on the CPU: in this process they
-    # shared the GIL with the compile threads' tracing (an H100: 87 s of set-up).
+    # shared the GIL with the compile threads' tracing (likely the bulk of the 87 s
+    # of set-up measured on an H100; docs/decisions.md, "GPU costs").
     running = {str(out.relative_to(root)) for out in outs}
     if "arm" not in running and (root / "arm" / "manifest.json").exists():
         illustrations.write_arm_throws(root / "arm")  # stored results, none run now

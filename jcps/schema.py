@@ -160,11 +160,11 @@ def check_hyper(hyper: Hyper) -> None:
 
 
 # ------------------------------------------------------------ static groups
-def _positive_ints(obj, prefix: str, names: tuple[str, ...]) -> None:
+def _positive_ints(obj, prefix: str, names: tuple[str, ...], low: int = 1) -> None:
     for name in names:
         value = getattr(obj, name)
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ValueError(f"{prefix}{name} must be an integer >= 1, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+            raise ValueError(f"{prefix}{name} must be an integer >= {low}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -197,9 +197,7 @@ class PubsveSettings:
 
     def __post_init__(self):
         _positive_ints(self, "pubsve_", ("capacity", "max_sweeps", "active_size"))
-        n = self.active_sweeps
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
-            raise ValueError(f"pubsve_active_sweeps must be an integer >= 0, got {n!r}")
+        _positive_ints(self, "pubsve_", ("active_sweeps",), low=0)
         tol = self.tol
         if isinstance(tol, bool) or not isinstance(tol, int | float) or not 0 < tol < math.inf:
             raise ValueError(f"pubsve_tol must be a finite number > 0, got {tol!r}")

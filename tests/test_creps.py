@@ -202,18 +202,16 @@ def test_accelerator_route_solves_the_same_dual(monkeypatch):
     mask = jnp.ones(data["R"].shape[1], bool)
 
     def batch(dtype):
-        solve_all = jax.jit(jax.vmap(lambda R, p: creps.solve_dual(R, p, mask, 2.0)))
+        # A fresh trace of solve_dual (its jitted form keeps the trace of the route it
+        # first saw), so that it calls the thin_svd of the moment.
+        solve = creps.solve_dual.__wrapped__
+        solve_all = jax.jit(jax.vmap(lambda R, p: solve(R, p, mask, 2.0)))
         return solve_all(data["R"].astype(dtype), data["phi"].astype(dtype))
 
     d_ref = np.asarray(batch(np.float64)[0].d)
     routes = {"lapack": batch(np.float32)}
     monkeypatch.setattr(creps, "thin_svd", creps.householder_svd)
-    jax.clear_caches()  # solve_dual is jitted: its cached trace has the CPU's route
-    try:
-        routes["householder"] = batch(np.float32)
-    finally:
-        monkeypatch.undo()
-        jax.clear_caches()
+    routes["householder"] = batch(np.float32)
     # The patch took effect: the two routes round differently.
     assert not np.array_equal(np.asarray(routes["householder"][0].d), routes["lapack"][0].d)
     for name, (sol, info) in routes.items():

@@ -313,18 +313,30 @@ def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, 
     monkeypatch.setattr(reproduce, "ProcessPoolExecutor", Recorder)
     fig1 = next(i for i, e in enumerate(figures.FIGURES) if e[3] == "fig1_pubsve_incremental")
     toy_job = (reproduce.illustrations.write_on_cpu, (tmp_path / "pubsve_toy",))
-    jobs = reproduce._FigureJobs(tmp_path, {"rastrigin"}, compute={"pubsve_toy": toy_job})
-    assert fig1 not in submitted
-    jobs.finished("rastrigin")
-    assert fig1 not in submitted  # the toy job is still running
-    toy.finished = True
-    toy.error = RuntimeError("toy failed")
-    jobs.finished("catapult")  # a failed toy does not stop the experiments ...
-    assert fig1 not in submitted  # ... nor is its figure drawn
-    with pytest.raises(RuntimeError, match="toy failed"):
-        jobs.wait()  # it is raised once every experiment has run
-    toy.error = None
-    jobs.finished("arm")  # done now: its figure goes out, once
+
+    def start():
+        toy.finished, toy.error = False, None
+        submitted.clear()
+        jobs = reproduce._FigureJobs(
+            tmp_path, {"rastrigin", "catapult"}, compute={"pubsve_toy": toy_job}
+        )
+        assert reproduce.illustrations.write_on_cpu in submitted  # the toy's job
+        assert fig1 not in submitted
+        jobs.finished("rastrigin")
+        assert fig1 not in submitted  # the toy job is still running
+        toy.finished = True
+        return jobs
+
+    jobs = start()  # the toy succeeds: its figure goes out at the next chance, once
+    jobs.finished("catapult")
     assert submitted.count(fig1) == 1
     jobs.wait()
     assert submitted.count(fig1) == 1
+
+    jobs = start()  # the toy fails
+    toy.error = RuntimeError("toy failed")
+    jobs.finished("catapult")  # the experiments go on ...
+    assert fig1 not in submitted  # ... its figure is not drawn ...
+    with pytest.raises(RuntimeError, match="toy failed"):
+        jobs.wait()  # ... and its error is raised once every experiment has run
+    assert fig1 not in submitted
