@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from benchmarks import reference
-from jcps import envs, kernels, runner, schema
+from jcps import envs, kernels, pubsve, runner, schema
 from jcps.features import FeatureSpec
 
 
@@ -49,6 +49,14 @@ def bench_reference(
     return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
 
 
+def bench_static(spec: FeatureSpec, **settings) -> schema.Static:
+    """``schema.make_static`` with PUBSVE's implementation as the sweeps pick it (the
+    Pallas kernel on GPUs, the XLA loop elsewhere): ``make_static``'s own default is the
+    XLA loop everywhere, which on a GPU costs ~40x the kernel per fit."""
+    settings.setdefault("pubsve_impl", pubsve.default_impl(jax.default_backend()))
+    return schema.make_static(spec, **settings)
+
+
 def bench_jcps(
     n_runs: int,
     n_episodes: int,
@@ -64,7 +72,7 @@ def bench_jcps(
         if env_name == "rastrigin"
         else FeatureSpec("nystroem", 1, n_components=10, gamma=10.0)
     )
-    static = schema.make_static(
+    static = bench_static(
         spec,
         n_updates=runner.n_updates_for(n_episodes, update_every),
         update_every=update_every,
@@ -380,7 +388,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"device": str(device), **rows}, indent=2))
+        impl = pubsve.default_impl(jax.default_backend())  # bench_static's, for every row
+        Path(args.out).write_text(
+            json.dumps({"device": str(device), "pubsve_impl": impl, **rows}, indent=2)
+        )
     return 0
 
 

@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.run import bench_jcps
-from jcps import envs, episodes, runner, schema
+from benchmarks.run import bench_jcps, bench_static
+from jcps import envs, episodes, pubsve, runner, schema
 from jcps.features import FeatureSpec
 from jcps.sweep import peak_bytes_in_use
 
@@ -36,7 +36,7 @@ UPDATE_EVERY = 200
 
 
 def _static(n_episodes: int) -> schema.Static:
-    return schema.make_static(
+    return bench_static(
         FeatureSpec("quadratic", 1),
         n_updates=runner.n_updates_for(n_episodes, UPDATE_EVERY),
         update_every=UPDATE_EVERY,
@@ -131,7 +131,10 @@ def draw(data: dict, path: Path) -> None:
         c.plot([r["history"] for r in hist], [r["peak_bytes"] / 2**30 for r in hist], "C1:")
         c.set_ylabel("peak device memory (GiB, dotted)", color="C1")
         c.set_ylim(bottom=0)
-    fig.suptitle(f"aC-REPS on the contextual Rastrigin, {data['device']}", fontsize=10)
+    impl = data.get("pubsve_impl", "unrecorded")
+    fig.suptitle(
+        f"aC-REPS on the contextual Rastrigin, {data['device']}, PUBSVE: {impl}", fontsize=10
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=150)
     fig.savefig(path.with_suffix(".pdf"))
@@ -151,7 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"device: {name}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    data = dict(device=name, n_episodes=args.episodes, history_runs=args.history_runs)
+    data = dict(
+        device=name,
+        pubsve_impl=pubsve.default_impl(jax.default_backend()),
+        n_episodes=args.episodes,
+        history_runs=args.history_runs,
+    )
     with jax.default_matmul_precision("highest"):
         data["batch"] = batch_scaling(args.runs, args.episodes)
         out.with_suffix(".json").write_text(json.dumps(data, indent=2))  # kept if cut off

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import episodes, features, policy, results, runner, schema, selection
+from jcps import episodes, features, policy, pubsve, results, runner, schema, selection
 from jcps.envs.base import check_contexts
 from jcps.features import FeatureSpec
 
@@ -157,7 +157,9 @@ class Learner:
             update_every=update_every,
             method=method,
             context_selection=context_selection,
-            **algorithm,
+            # PUBSVE as the sweeps run it (the Pallas kernel on GPUs) unless the user names
+            # one; not stored in ``config``, so a learner saved on a GPU loads on a CPU.
+            **({"pubsve_impl": pubsve.default_impl(jax.default_backend())} | algorithm),
         )
         self.config = dict(
             context_low=c_lo.tolist(),

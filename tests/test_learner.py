@@ -166,3 +166,22 @@ def test_user_given_contexts_and_configuration_errors():
         Learner([0.0], [1.0], [0.0], [1.0], [0.5], hyper=dict(eps=1.0))
     with pytest.raises(ValueError, match="method"):
         Learner([0.0], [1.0], [0.0], [1.0], [0.5], method="reps")
+
+
+@pytest.mark.parametrize("backend, impl", [("gpu", "pallas"), ("cpu", "xla")])
+def test_learner_and_benchmarks_run_pubsve_as_the_sweeps_do(monkeypatch, backend, impl):
+    """PUBSVE's implementation follows the backend (the Pallas kernel on GPUs) unless the
+    user names one, and is not written into the learner's saved config."""
+    from benchmarks.run import bench_static
+
+    monkeypatch.setattr(jax, "default_backend", lambda: backend)
+    spec = FeatureSpec("quadratic", 1)
+    static = bench_static(spec, n_updates=2, update_every=10, method="acreps")
+    assert static.pubsve.impl == impl
+    learner = Learner([0.0], [1.0], [0.0], [1.0], [0.5], method="acreps", update_every=10)
+    assert learner.static.pubsve.impl == impl
+    assert "pubsve_impl" not in learner.config["algorithm"]
+    named = Learner(
+        [0.0], [1.0], [0.0], [1.0], [0.5], update_every=10, algorithm=dict(pubsve_impl="xla")
+    )
+    assert named.static.pubsve.impl == "xla"
