@@ -82,16 +82,27 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
     lines += [
         "",
         "| experiment | configurations | compile s (each its own) | waited for compiles s "
-        "| run s | wall s |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| run s | wall s | peak GiB |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     total = 0.0
     for exp, rs in by_exp.items():
         c, w = sum(r["compile_s"] for r in rs), sum(r["wait_s"] for r in rs)
         t = sum(r["run_s"] for r in rs)
         total += w + t
-        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} |")
-    lines.append(f"| **all** | {len(table)} | | | | **{total:.0f}** |")
+        peaks = [r["peak_bytes"] for r in rs if r["peak_bytes"] is not None]
+        peak = size(max(peaks), 2**30, "{:.2f}") if peaks else ""
+        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} | {peak} |")
+    lines += [
+        f"| **all** | {len(table)} | | | | **{total:.0f}** | |",
+        "",
+        "Peak GiB: the device's peak bytes in use after the experiment's last "
+        "configuration. Experiments run one after another in one process (in the order "
+        "of the timing line below), so where it "
+        "rose above the previous experiment's it is this experiment's own peak, and "
+        "otherwise an upper bound of it (planned MiB, from XLA's memory analysis, is "
+        "each configuration's own).",
+    ]
     if timing:
         per = ", ".join(f"{k} {v:.0f} s" for k, v in timing["experiments_s"].items())
         lines += [
