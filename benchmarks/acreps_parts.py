@@ -23,6 +23,7 @@ CASES = {
 
 
 def main() -> int:
+    from benchmarks.run import bench_static
     from jcps import envs, runner, schema
     from jcps.features import FeatureSpec
 
@@ -30,7 +31,7 @@ def main() -> int:
     keys = jax.random.split(jax.random.key(0), 50)
     hyper = schema.make_hyper(epsilon=1.0, ridge=1e-10)
     for label, settings in CASES.items():
-        static = schema.make_static(
+        static = bench_static(
             FeatureSpec("quadratic", 1), n_updates=10, update_every=200, method="acreps", **settings
         )
         run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))

@@ -11,6 +11,7 @@ import time
 import jax
 import numpy as np
 
+from benchmarks.run import bench_static
 from jcps import envs, runner, schema
 from jcps.features import FeatureSpec
 
@@ -24,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--svr-max-samples", type=int, default=5000)
     args = parser.parse_args(argv)
     env = envs.make("rastrigin")
-    static = schema.make_static(
+    static = bench_static(
         FeatureSpec("quadratic", 1),
         n_updates=runner.n_updates_for(args.episodes, args.update_every),
         update_every=args.update_every,

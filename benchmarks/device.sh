@@ -5,7 +5,7 @@
 # "bench" (python -m benchmarks.run -> results/bench/gpu.json), "update_cost" (python -m
 # benchmarks.update_cost -> results/bench/update_cost_gpu.json, at most 150 s), "scaling"
 # (python -m benchmarks.scaling -> results/bench/scaling_gpu.*), "probe" (does the
-# Pallas SOR kernel work on this GPU? if not, later sweeps get --pubsve-impl xla) or
+# Pallas SOR kernel work on this GPU? if not, later sweeps and benchmarks get --pubsve-impl xla) or
 # "reproduce" (python -m jcps.reproduce --profile paper, all experiments and figures,
 # into results/paper_gpu) or "study:NAME" (experiments/studies/NAME.toml, results in
 # results/paper/studies/NAME).
@@ -40,10 +40,10 @@ for item in "$@"; do
     probe) timeout "$left" python3 -m benchmarks.probe || impl=(--pubsve-impl xla) ;;
     reproduce) timeout "$left" python3 -m jcps.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
       --results results/paper_gpu 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
-    bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json 2>&1 | tail -40 ;;
-    update_cost) timeout "$((left < 150 ? left : 150))" python3 -m benchmarks.update_cost --runs 250 \
+    bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json ${impl[@]+"${impl[@]}"} 2>&1 | tail -40 ;;
+    update_cost) timeout "$((left < 150 ? left : 150))" python3 -m benchmarks.update_cost --runs 250 ${impl[@]+"${impl[@]}"} \
       --out results/bench/update_cost_gpu.json 2>&1 | tail -12 ;;
-    scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu 2>&1 | tail -20 ;;
+    scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu ${impl[@]+"${impl[@]}"} 2>&1 | tail -20 ;;
     study:*) timeout "$left" python3 -m jcps.sweep "experiments/studies/${item#study:}.toml" \
       --profile paper --out "results/paper/studies/${item#study:}" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
       | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;

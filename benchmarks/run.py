@@ -49,11 +49,35 @@ def bench_reference(
     return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
 
 
+# PUBSVE's implementation in every benchmark: None picks the backend's, as the sweeps do
+# (the Pallas kernel on GPUs, the XLA loop elsewhere). The benchmarks' ``--pubsve-impl``
+# sets it (benchmarks/device.sh passes "xla" where the Pallas probe failed).
+PUBSVE_IMPL: str | None = None
+
+
+def pubsve_impl() -> str:
+    return PUBSVE_IMPL or pubsve.default_impl(jax.default_backend())
+
+
+def add_pubsve_impl_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--pubsve-impl",
+        choices=("xla", "pallas"),
+        default=None,
+        help="PUBSVE's implementation (default: the Pallas kernel on GPUs, else the XLA loop)",
+    )
+
+
+def set_pubsve_impl(args: argparse.Namespace) -> None:
+    global PUBSVE_IMPL
+    PUBSVE_IMPL = args.pubsve_impl
+
+
 def bench_static(spec: FeatureSpec, **settings) -> schema.Static:
-    """``schema.make_static`` with PUBSVE's implementation as the sweeps pick it (the
-    Pallas kernel on GPUs, the XLA loop elsewhere): ``make_static``'s own default is the
-    XLA loop everywhere, which on a GPU costs ~40x the kernel per fit."""
-    settings.setdefault("pubsve_impl", pubsve.default_impl(jax.default_backend()))
+    """``schema.make_static`` with PUBSVE's implementation from ``pubsve_impl()``:
+    ``make_static``'s own default is the XLA loop everywhere, which on a GPU costs ~40x
+    the Pallas kernel per fit."""
+    settings.setdefault("pubsve_impl", pubsve_impl())
     return schema.make_static(spec, **settings)
 
 
@@ -187,7 +211,7 @@ def bench_kernels(
 
     # Named, not "auto": a row measures one implementation. On a GPU
     # "pubsve" is the Pallas kernel and "pubsve_xla" the loop; elsewhere only the loop.
-    gpu = jax.default_backend() == "gpu"
+    gpu = pubsve_impl() == "pallas"  # the kernel, checked against the loop below
     pubsve_args = (carried, s[:, cap : cap + k], y[:, cap : cap + k])
     cases = [
         ("svr", fit_svr, (s, y, mask)),
@@ -240,7 +264,7 @@ def bench_ask_tell(n_updates: int = 5, update_every: int = 200) -> dict:
         features="nystroem",
         update_every=update_every,
         max_episodes=(n_updates + 1) * update_every,
-        algorithm=dict(svr_max_samples=1000),
+        algorithm=dict(svr_max_samples=1000, pubsve_impl=pubsve_impl()),
     )
     rewards = [
         float(r)
@@ -277,7 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=10000)
     parser.add_argument("--update-every", type=int, default=200)
     parser.add_argument("--out", default=None, help="also write the numbers as JSON here")
+    add_pubsve_impl_flag(parser)
     args = parser.parse_args(argv)
+    set_pubsve_impl(args)
     device = jax.devices()[0]
     print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
     rows = {}
@@ -388,9 +414,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        impl = pubsve.default_impl(jax.default_backend())  # bench_static's, for every row
         Path(args.out).write_text(
-            json.dumps({"device": str(device), "pubsve_impl": impl, **rows}, indent=2)
+            json.dumps({"device": str(device), "pubsve_impl": pubsve_impl(), **rows}, indent=2)
         )
     return 0
 

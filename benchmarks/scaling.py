@@ -27,8 +27,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.run import bench_jcps, bench_static
-from jcps import envs, episodes, pubsve, runner, schema
+from benchmarks.run import (
+    add_pubsve_impl_flag,
+    bench_jcps,
+    bench_static,
+    pubsve_impl,
+    set_pubsve_impl,
+)
+from jcps import envs, episodes, runner, schema
 from jcps.features import FeatureSpec
 from jcps.sweep import peak_bytes_in_use
 
@@ -148,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--history-runs", type=int, default=250)
     parser.add_argument("--history-episodes", type=int, default=10000)
     parser.add_argument("--out", default="results/bench/scaling", help="path stem")
+    add_pubsve_impl_flag(parser)
     args = parser.parse_args(argv)
+    set_pubsve_impl(args)
     device = jax.devices()[0]
     name = f"{device.platform} ({device.device_kind})"
     print(f"device: {name}", flush=True)
@@ -156,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     data = dict(
         device=name,
-        pubsve_impl=pubsve.default_impl(jax.default_backend()),
+        pubsve_impl=pubsve_impl(),
         n_episodes=args.episodes,
         history_runs=args.history_runs,
     )

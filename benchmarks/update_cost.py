@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.run import add_pubsve_impl_flag, pubsve_impl, set_pubsve_impl
+
 
 def _time(fn, *args, repeat: int = 5) -> float:
     compiled = jax.jit(fn).lower(*args).compile()
@@ -96,9 +98,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.update_cost")
     parser.add_argument("--runs", type=int, default=250)
     parser.add_argument("--out", default=None)
+    add_pubsve_impl_flag(parser)
     args = parser.parse_args(argv)
+    set_pubsve_impl(args)
     device = jax.devices()[0]
-    out = {"device": device.device_kind, "platform": device.platform, "runs": args.runs}
+    out = {
+        "device": device.device_kind,
+        "platform": device.platform,
+        "runs": args.runs,
+        "pubsve_impl": pubsve_impl(),  # of the aC-REPS runner row
+    }
 
     def save():  # after every row: a device call cut short keeps what it measured
         if args.out:

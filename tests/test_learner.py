@@ -169,19 +169,32 @@ def test_user_given_contexts_and_configuration_errors():
 
 
 @pytest.mark.parametrize("backend, impl", [("gpu", "pallas"), ("cpu", "xla")])
-def test_learner_and_benchmarks_run_pubsve_as_the_sweeps_do(monkeypatch, backend, impl):
-    """PUBSVE's implementation follows the backend (the Pallas kernel on GPUs) unless the
-    user names one, and is not written into the learner's saved config."""
-    from benchmarks.run import bench_static
+def test_learner_and_benchmarks_run_pubsve_as_the_sweeps_do(monkeypatch, tmp_path, backend, impl):
+    """PUBSVE's implementation follows the backend (the Pallas kernel on GPUs) unless
+    named, in the benchmarks and the Learner; the Learner does not save the default, so a
+    learner saved on one backend loads with the other's."""
+    import argparse
+
+    from benchmarks import run, scaling
 
     monkeypatch.setattr(jax, "default_backend", lambda: backend)
+    monkeypatch.setattr(run, "PUBSVE_IMPL", None)
     spec = FeatureSpec("quadratic", 1)
-    static = bench_static(spec, n_updates=2, update_every=10, method="acreps")
-    assert static.pubsve.impl == impl
+    assert run.bench_static(spec, n_updates=2, update_every=10, method="acreps").pubsve.impl == impl
+    assert scaling._static(2000).pubsve.impl == impl
+    run.set_pubsve_impl(argparse.Namespace(pubsve_impl="pallas"))  # the flag wins
+    assert run.bench_static(spec, n_updates=2, update_every=10).pubsve.impl == "pallas"
+    run.set_pubsve_impl(argparse.Namespace(pubsve_impl=None))
+
     learner = Learner([0.0], [1.0], [0.0], [1.0], [0.5], method="acreps", update_every=10)
     assert learner.static.pubsve.impl == impl
     assert "pubsve_impl" not in learner.config["algorithm"]
+    learner.save(tmp_path / "learner.npz")
+    other = "cpu" if backend == "gpu" else "gpu"
+    monkeypatch.setattr(jax, "default_backend", lambda: other)
+    loaded = Learner.load(tmp_path / "learner.npz")
+    assert loaded.static.pubsve.impl == {"gpu": "pallas", "cpu": "xla"}[other]
     named = Learner(
-        [0.0], [1.0], [0.0], [1.0], [0.5], update_every=10, algorithm=dict(pubsve_impl="xla")
+        [0.0], [1.0], [0.0], [1.0], [0.5], update_every=10, algorithm=dict(pubsve_impl="pallas")
     )
-    assert named.static.pubsve.impl == "xla"
+    assert named.static.pubsve.impl == "pallas"
