@@ -156,10 +156,11 @@ def figure_data() -> dict[str, dict[str, np.ndarray]]:
     s, _, best = best_rewards(51)
     pick = np.searchsorted(s, [3.0, 4.5, 6.0, 8.0, 10.0])
     x = np.linspace(0, 12, 600)
-    shots = np.asarray(
-        jax.vmap(lambda a: trajectory_height(a, jnp.asarray(x)))(jnp.asarray(best[pick]))
-    )
-    hits = np.asarray(jax.vmap(hit_point)(jnp.asarray(best[pick])))
+    # One jitted call, not op-by-op (see ``rastrigin.landscape``).
+    shots, hits = jax.jit(
+        lambda a, x: (jax.vmap(lambda a: trajectory_height(a, x))(a), jax.vmap(hit_point)(a))
+    )(jnp.asarray(best[pick]), jnp.asarray(x))
+    shots, hits = np.asarray(shots), np.asarray(hits)
     return {
         "terrain": {
             "terrain": TERRAIN,

@@ -153,6 +153,8 @@ def landscape(reward_fn) -> dict[str, np.ndarray]:
     s = np.linspace(-CONTEXT_LIMIT, CONTEXT_LIMIT, 201)
     a = np.linspace(-ACTION_LIMIT, ACTION_LIMIT, 801)
     S, A = np.meshgrid(s, a, indexing="ij")
-    r = jax.vmap(reward_fn)(jnp.asarray(S.reshape(-1, 1)), jnp.asarray(A.reshape(-1, 1)))
+    # One jitted call, not op-by-op: eager ops each compile, which in a reproduction's
+    # main thread waits on the compile threads (docs/decisions.md, "GPU costs").
+    r = jax.jit(jax.vmap(reward_fn))(jnp.asarray(S.reshape(-1, 1)), jnp.asarray(A.reshape(-1, 1)))
     r = np.asarray(r).reshape(S.shape)
     return dict(s=s, a=a, reward=r, a_best=a[np.argmax(r, axis=1)])
