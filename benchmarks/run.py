@@ -22,11 +22,16 @@ from jcps.features import FeatureSpec
 
 
 def bench_reference(
-    n_episodes: int, update_every: int, method: str = "creps", env_name: str = "rastrigin"
+    n_episodes: int,
+    update_every: int,
+    method: str = "creps",
+    env_name: str = "rastrigin",
+    repeat: int = 3,
 ) -> dict:
     """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style),
-    on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's)."""
-    rng = np.random.default_rng(0)
+    on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's).
+    The median of ``repeat`` runs from the same seed, as jcps's side is the median of
+    three calls: one run alone would also time first calls' warm-ups."""
     loop = {
         "creps": reference.creps_loop,
         "acreps": reference.acreps_loop,
@@ -43,10 +48,20 @@ def bench_reference(
             features=reference.nystroem_features(10, 10.0),
             initial_mean=(np.pi / 4, 7.5),
         )
-    t0 = time.perf_counter()
-    loop(n_episodes=n_episodes, update_every=update_every, epsilon=1.0, rng=rng, **task)
-    dt = time.perf_counter() - t0
-    return {"runs": 1, "episodes": n_episodes, "seconds": dt, "episodes_per_s": n_episodes / dt}
+    times = []
+    for _ in range(repeat):
+        rng = np.random.default_rng(0)
+        t0 = time.perf_counter()
+        loop(n_episodes=n_episodes, update_every=update_every, epsilon=1.0, rng=rng, **task)
+        times.append(time.perf_counter() - t0)
+    dt = float(np.median(times))
+    return {
+        "runs": 1,
+        "episodes": n_episodes,
+        "seconds": dt,
+        "all_seconds": times,
+        "episodes_per_s": n_episodes / dt,
+    }
 
 
 # PUBSVE's implementation in every benchmark: None picks the backend's, as the sweeps do
