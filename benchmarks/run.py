@@ -30,8 +30,9 @@ def bench_reference(
 ) -> dict:
     """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style),
     on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's).
-    The median of ``repeat`` runs from the same seed, as jcps's side is the median of
-    three calls: one run alone would also time first calls' warm-ups."""
+    The median of ``repeat`` runs from the same seed after one untimed run, as jcps's
+    side is the median of three calls after a warm-up: a first run also times
+    scikit-learn's import (the aC-REPS loop imports it on its first call)."""
     loop = {
         "creps": reference.creps_loop,
         "acreps": reference.acreps_loop,
@@ -49,11 +50,12 @@ def bench_reference(
             initial_mean=(np.pi / 4, 7.5),
         )
     times = []
-    for _ in range(repeat):
+    for i in range(repeat + 1):  # the first run is the warm-up
         rng = np.random.default_rng(0)
         t0 = time.perf_counter()
         loop(n_episodes=n_episodes, update_every=update_every, epsilon=1.0, rng=rng, **task)
-        times.append(time.perf_counter() - t0)
+        if i:
+            times.append(time.perf_counter() - t0)
     dt = float(np.median(times))
     return {
         "runs": 1,
@@ -410,8 +412,10 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(
         f"        (SVR {k['svr_points']} points, {k['svr_iters']} ADMM steps; PUBSVE "
-        f"{k['pubsve_samples']} samples, 50 sweeps = {k['pubsve']['dependent_steps']:,} "
-        "dependent coordinate steps)"
+        f"{k['pubsve_samples']} samples, "
+        f"{k['pubsve']['dependent_steps'] // k['pubsve_samples']} full sweeps = "
+        f"{k['pubsve']['dependent_steps']:,} dependent coordinate steps, active-set sweeps "
+        "between them not counted)"
     )
     if "max_abs_diff_vs_xla" in k["pubsve"]:
         print(

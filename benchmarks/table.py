@@ -113,6 +113,7 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
             "(`reproduce_timing.json`; Python's and JAX's start-up not included).",
         ]
     for platform, bench in benches.items():
+        once = "all_seconds" not in bench["acreps"]["reference"]
         lines += [
             "",
             f"Reference rates ({platform} rows), measured by `python -m benchmarks.run` on "
@@ -121,7 +122,13 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
             f"{bench['acreps']['reference']['episodes_per_s']:,.0f} episodes/s (NumPy/SciPy/"
             f"scikit-learn, one run, update every 200), C MuJoCo "
             f"{bench['arm']['c_throws_per_s']:,.0f} throws/s (`mujoco.rollout`, all cores); "
-            f"MJX {bench['arm']['mjx_throws_per_s']:,.0f} throws/s ({bench['arm']['ratio']:.2f}x).",
+            f"MJX {bench['arm']['mjx_throws_per_s']:,.0f} throws/s ({bench['arm']['ratio']:.2f}x)."
+            + (
+                " These reference loops were timed once, before 8e36ed6: the aC-REPS rate "
+                "includes scikit-learn's import, so its speed-ups are too high."
+                if once
+                else ""
+            ),
         ]
     return "\n".join(lines) + "\n"
 

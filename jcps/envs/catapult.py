@@ -153,7 +153,7 @@ def best_rewards(
 
 def figure_data() -> dict[str, dict[str, np.ndarray]]:
     """Terrain and the best shots at a few targets, for Fig. 3(a)."""
-    s, _, best = best_rewards(51)
+    s, _, best = best_rewards(51, VELOCITY_PENALTY)  # make()'s cache key: no recomputation
     pick = np.searchsorted(s, [3.0, 4.5, 6.0, 8.0, 10.0])
     x = np.linspace(0, 12, 600)
     # One jitted call, not op-by-op (see ``rastrigin.landscape``).
