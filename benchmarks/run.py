@@ -226,15 +226,13 @@ def bench_kernels(
 
         return fit
 
-    # Named, not "auto": a row measures one implementation. On a GPU
-    # "pubsve" is the Pallas kernel and "pubsve_xla" the loop; elsewhere only the loop.
-    gpu = pubsve_impl() == "pallas"  # the kernel, checked against the loop below
+    # Named, not "auto": a row measures one implementation. "pubsve" is the benchmarks'
+    # (the Pallas kernel on a GPU), and the kernel is checked against the loop,
+    # "pubsve_xla"; elsewhere only the loop.
+    impl = pubsve_impl()
     pubsve_args = (carried, s[:, cap : cap + k], y[:, cap : cap + k])
-    cases = [
-        ("svr", fit_svr, (s, y, mask)),
-        ("pubsve", fit_pubsve("pallas" if gpu else "xla"), pubsve_args),
-    ]
-    if gpu:
+    cases = [("svr", fit_svr, (s, y, mask)), ("pubsve", fit_pubsve(impl), pubsve_args)]
+    if impl == "pallas":
         cases.append(("pubsve_xla", fit_pubsve("xla"), pubsve_args))
     out, results = {}, {}
     for name, fn, args in cases:

@@ -42,6 +42,8 @@ def test_reward_and_clipping():
 
 def test_best_reward_bounds_every_sample():
     s, value, best = catapult.best_rewards(21)
+    # computed once however the call spells its arguments (make() passes them all)
+    assert catapult.best_rewards(21.0, catapult.VELOCITY_PENALTY)[1] is value
     rng = np.random.default_rng(1)
     a = np.stack([rng.uniform(0, np.pi / 2, 20000), rng.uniform(5, 10, 20000)], 1)
     r = np.asarray(

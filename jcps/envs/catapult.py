@@ -109,11 +109,17 @@ def shoot(s, a) -> np.ndarray:
     return np.asarray(jax.vmap(reward)(jnp.asarray(s), jnp.asarray(a)))
 
 
-@functools.lru_cache(maxsize=8)
 def best_rewards(
     n_test: int = 51, velocity_penalty: float = VELOCITY_PENALTY
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """V(s) = max_a r(a, s) on the test contexts. Returns (contexts, V, best actions).
+    """V(s) = max_a r(a, s) on the test contexts. Returns (contexts, V, best actions),
+    computed once per (n_test, velocity_penalty) however the call spells them."""
+    return _best_rewards(int(n_test), float(velocity_penalty))
+
+
+@functools.lru_cache(maxsize=8)
+def _best_rewards(n_test: int, velocity_penalty: float):
+    """``best_rewards``, cached on its normalised arguments.
 
     A dense action grid (1441 × 401), then a pattern search from the 16 best grid
     points of each context: 8 rounds of a 21 × 21 local grid of ±1 cell, the cell
@@ -153,7 +159,7 @@ def best_rewards(
 
 def figure_data() -> dict[str, dict[str, np.ndarray]]:
     """Terrain and the best shots at a few targets, for Fig. 3(a)."""
-    s, _, best = best_rewards(51, VELOCITY_PENALTY)  # make()'s cache key: no recomputation
+    s, _, best = best_rewards(51)
     pick = np.searchsorted(s, [3.0, 4.5, 6.0, 8.0, 10.0])
     x = np.linspace(0, 12, 600)
     # One jitted call, not op-by-op (see ``rastrigin.landscape``).
