@@ -11,7 +11,9 @@ float32), written as JSON and drawn as one figure:
   ``runner.learn``) are jitted once and called update by update from Python, so each update is timed
   on its own; the history buffer has the run's full length from the start, and the
   SVR subsample (≤ 5000 rows) and the PUBSVE buffer (64 support vectors) cap what
-  grows. Peak device memory is read after each update where the device reports it.
+  grows. Peak device memory is read after each update where the device reports it,
+  and the longest of the solvers' data-dependent loops over the batch (C-REPS's dual
+  iterations, PUBSVE's full sweeps and support vectors), which a vmapped update waits for.
 
 The machine is noisy: compare numbers from one call only, and name the card.
 """
@@ -81,7 +83,14 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
         u, theta, key_select = runner.sample_batch(static, task, state, key_update)
         r = jax.vmap(env.reward_fn)(episodes.raw(task, u), theta)
         state, stats = runner.learn(static, task, hyper, state, u, theta, r, None, key_select)
-        return state, stats["mean_reward"]
+        # The solvers' data-dependent loops: under vmap each runs as long as its
+        # slowest run, so their maxima over the batch are what an update costs.
+        loops = dict(
+            dual_iters=stats["method"].dual_iters,
+            pubsve_sweeps=stats["upper"].pubsve_sweeps,
+            pubsve_n_sv=stats["upper"].pubsve_n_sv,
+        )
+        return state, (stats["mean_reward"], loops)
 
     init = jax.jit(jax.vmap(lambda k: runner.init(static, task, hyper, k)))
     state, update_keys = init(jax.random.split(jax.random.key(0), n_runs))
@@ -92,8 +101,8 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
     rows = []
     for i in range(static.n_updates):
         t0 = time.perf_counter()
-        state, reward = compiled(state, update_keys[:, i])
-        jax.block_until_ready(reward)
+        state, (reward, loops) = compiled(state, update_keys[:, i])
+        jax.block_until_ready((reward, loops))
         dt = time.perf_counter() - t0
         rows.append(
             dict(
@@ -103,7 +112,13 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
                 us_per_episode=1e6 * dt / (n_runs * UPDATE_EVERY),
                 peak_bytes=_peak_bytes(),
             )
+            | {f"{k}_max": int(np.max(v)) for k, v in loops.items()}
         )
+    times = np.array([r["seconds"] for r in rows[1:]])
+    for k in ("dual_iters_max", "pubsve_sweeps_max", "pubsve_n_sv_max"):
+        counts = np.array([r[k] for r in rows[1:]], float)
+        corr = np.corrcoef(counts, times)[0, 1] if np.ptp(counts) > 0 else float("nan")
+        print(f"  {k}: {counts.min():.0f}-{counts.max():.0f}, correlation with time {corr:+.2f}")
     first = rows[0]["seconds"]
     print(
         f"history ({n_runs} runs): compile {t_compile:.1f} s; update 1 {1e3 * first:.1f} ms, "
@@ -120,13 +135,16 @@ def draw(data: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    hist = data["history"]
+    loops = [k for k in ("dual_iters_max", "pubsve_sweeps_max", "pubsve_n_sv_max") if k in hist[0]]
+    ncols = 3 if loops else 2
+    fig, axes = plt.subplots(1, ncols, figsize=(4.5 * ncols, 3.4), constrained_layout=True)
+    a, b = axes[:2]
     batch = data["batch"]
     a.loglog([r["runs"] for r in batch], [r["us_per_episode"] for r in batch], "o-")
     a.set_xlabel("runs in the batch")
     a.set_ylabel("µs per episode")
     a.set_title(f"whole runs of {data['n_episodes']} episodes")
-    hist = data["history"]
     b.plot([r["history"] for r in hist][1:], [r["us_per_episode"] for r in hist][1:], ".-")
     b.set_xlabel("episodes in the history")
     b.set_ylabel("µs per episode of the update")
@@ -137,6 +155,19 @@ def draw(data: dict, path: Path) -> None:
         c.plot([r["history"] for r in hist], [r["peak_bytes"] / 2**30 for r in hist], "C1:")
         c.set_ylabel("peak device memory (GiB, dotted)", color="C1")
         c.set_ylim(bottom=0)
+    if loops:  # what a vmapped update waits for: its slowest run's loops
+        labels = {
+            "dual_iters_max": "C-REPS dual iterations",
+            "pubsve_sweeps_max": "PUBSVE full sweeps",
+            "pubsve_n_sv_max": "PUBSVE support vectors",
+        }
+        for k in loops:
+            axes[2].plot([r["history"] for r in hist], [r[k] for r in hist], ".-", label=labels[k])
+        axes[2].set_xlabel("episodes in the history")
+        axes[2].set_ylabel("largest over the batch")
+        axes[2].set_title("the solvers' data-dependent loops")
+        axes[2].set_ylim(bottom=0)
+        axes[2].legend(fontsize=8)
     impl = data.get("pubsve_impl", "unrecorded")
     fig.suptitle(
         f"aC-REPS on the contextual Rastrigin, {data['device']}, PUBSVE: {impl}", fontsize=10
