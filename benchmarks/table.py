@@ -27,6 +27,7 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
     for manifest_path in sorted(results.glob("*/manifest.json")):
         manifest = json.loads(manifest_path.read_text())
         exp = manifest["config"]["name"]
+        last = manifest.get("last_sweep", {})
         for name, c in sorted(manifest["configurations"].items()):
             method = c["method"].split("+")[0]
             device = c.get("device", manifest["device"]["kind"])
@@ -51,6 +52,13 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
                     reference_s=episodes / ref,
                     planned_bytes=c.get("memory_planned_bytes"),
                     peak_bytes=c.get("peak_bytes_in_use"),
+                    # After its run: arrays and file (recorded by sweeps since this column).
+                    files_s=(
+                        c["prepare_time_s"] + c["write_time_s"] if "write_time_s" in c else None
+                    ),
+                    # The experiment's sweep and its folder (figure data, summary).
+                    sweep_s=last.get("wall_time_s"),
+                    folder_s=last.get("write_folder_s"),
                 )
             )
     return out
@@ -82,9 +90,13 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
     lines += [
         "",
         "| experiment | configurations | compile s (each its own) | waited for compiles s "
-        "| run s | wall s | peak GiB |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| run s | waited + run s | files s | sweep s | folder s | peak GiB |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+
+    def secs(x):
+        return "" if x is None else f"{x:.0f}"
+
     total = 0.0
     for exp, rs in by_exp.items():
         c, w = sum(r["compile_s"] for r in rs), sum(r["wait_s"] for r in rs)
@@ -92,9 +104,19 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
         total += w + t
         peaks = [r["peak_bytes"] for r in rs if r["peak_bytes"] is not None]
         peak = size(max(peaks), 2**30, "{:.2f}") if peaks else ""
-        lines.append(f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} | {peak} |")
+        files = [r["files_s"] for r in rs]
+        files_s = None if None in files else sum(files)
+        lines.append(
+            f"| {exp} | {len(rs)} | {c:.0f} | {w:.0f} | {t:.0f} | {w + t:.0f} | {secs(files_s)} "
+            f"| {secs(rs[0]['sweep_s'])} | {secs(rs[0]['folder_s'])} | {peak} |"
+        )
     lines += [
-        f"| **all** | {len(table)} | | | | **{total:.0f}** | |",
+        f"| **all** | {len(table)} | | | | **{total:.0f}** | | | | |",
+        "",
+        "Files s: after each configuration's run, its arrays and file (empty where the "
+        "manifest predates this record); sweep s: the experiment's last sweep, compile "
+        "waits, runs and files included; folder s: its folder after the sweep (figure "
+        "data, summary).",
         "",
         "Peak GiB: the device's peak bytes in use after the experiment's last "
         "configuration. Experiments run one after another in one process (in the order "

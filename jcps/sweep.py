@@ -603,7 +603,11 @@ class _Sweep(NamedTuple):
                 "wall_time_s": time.perf_counter() - t_sweep,
             }
         if self.writer:
+            t_folder = time.perf_counter()
             self.write_folder(progress)
+            if self.todo:  # the folder's figure data and summary, after the runs
+                self.manifest["last_sweep"]["write_folder_s"] = time.perf_counter() - t_folder
+                results.save_json(self.out / "manifest.json", self.manifest)
         return self.out
 
     def run_config(self, item, static, compiled, times, show: bool, bar) -> float:
@@ -660,11 +664,17 @@ class _Sweep(NamedTuple):
             "hash_scheme": 2,
             "config_hash": digest,
         }
+        # What the sweep spends between its runs (arrays, memory analysis, the file):
+        # the table's wall time minus compile waits and runs.
+        entry["prepare_time_s"] = time.perf_counter() - t2
         # The file carries its own manifest entry: a kill between the two writes
         # loses nothing (resume takes the entry back from the file).
         arrays["manifest_entry"] = np.array(json.dumps(entry))
+        t3 = time.perf_counter()
         if self.writer:
             results.save_npz(path, **arrays)
+        # Known only after the file is written: in manifest.json, not in the file's copy.
+        entry = entry | {"write_time_s": time.perf_counter() - t3}
         self.manifest["configurations"][name] = entry
         if self.writer:
             results.save_json(self.out / "manifest.json", self.manifest)

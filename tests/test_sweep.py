@@ -263,6 +263,12 @@ def test_experiments_started_together_equal_one_at_a_time(tiny, tmp_path):
         manifest = results.load_json(both / "manifest.json")
         assert manifest["last_sweep"]["configurations"] == ["creps__ue50.npz", "creps__ue100.npz"]
         assert all("compile_wait_s" in c for c in manifest["configurations"].values())
+        # The time between runs is accounted for: each file's and the folder's.
+        assert all(
+            c["prepare_time_s"] >= 0 and c["write_time_s"] >= 0
+            for c in manifest["configurations"].values()
+        )
+        assert manifest["last_sweep"]["write_folder_s"] >= 0
         # XLA's plan for one chunk's buffers: at least the history it carries.
         assert all(c["memory_planned_bytes"] > 0 for c in manifest["configurations"].values())
 
