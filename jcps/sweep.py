@@ -510,6 +510,14 @@ def start_experiment(
     env = envs.make(exp.env, **(exp.env_kwargs | env_switches))
     devices = jax.devices()
     n_dev = len(devices)
+    if devices[0].platform == "cpu" and n_dev > 1:
+        warnings.warn(
+            f"{n_dev} CPU devices (--xla_force_host_platform_device_count?): with jaxlib "
+            "0.10.2 the runs' programs were seen to hang when they run on several CPU "
+            "devices at once (docs/decisions.md, 'Speed'); one CPU device is the safe "
+            "setting",
+            stacklevel=2,
+        )
     lay = _layout(exp, n_dev)
     mesh = Mesh(np.array(devices), ("runs",))
     with jax.enable_x64(exp.dtype == "float64"):

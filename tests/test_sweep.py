@@ -327,7 +327,10 @@ def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
         f"sweep.run_experiment(config.load({str(tiny)!r}), {str(tmp_path / 'four')!r},"
         " progress=False)"
     )
-    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, check=True, timeout=300, capture_output=True
+    )
+    assert "4 CPU devices" in done.stderr.decode()  # warned: several CPU devices can hang
     manifest = results.load_json(tmp_path / "four" / "manifest.json")
     assert manifest["device"]["count"] == 4
     for name in ("creps__ue50.npz", "creps__ue100.npz"):
