@@ -12,8 +12,9 @@ float32), written as JSON and drawn as one figure:
   on its own; the history buffer has the run's full length from the start, and the
   SVR subsample (≤ 5000 rows) and the PUBSVE buffer (64 support vectors) cap what
   grows. Peak device memory is read after each update where the device reports it,
-  and the longest of the solvers' data-dependent loops over the batch (C-REPS's dual
-  iterations, PUBSVE's full sweeps and support vectors), which a vmapped update waits for.
+  and three solver counts, the largest over the batch (C-REPS's dual iterations,
+  PUBSVE's full sweeps, and its support vectors, which bound the active-set sweeps'
+  length up to ``active_size``; the active-set sweeps themselves are not recorded).
 
 The machine is noisy: compare numbers from one call only, and name the card.
 """
@@ -41,6 +42,12 @@ from jcps.features import FeatureSpec
 from jcps.sweep import peak_bytes_in_use
 
 UPDATE_EVERY = 200
+# Per update, the largest over the batch of three solver counts (keys of a history row).
+LOOPS = {
+    "dual_iters_max": "C-REPS dual iterations",
+    "pubsve_sweeps_max": "PUBSVE full sweeps",
+    "pubsve_n_sv_max": "PUBSVE support vectors",
+}
 
 
 def _static(n_episodes: int) -> schema.Static:
@@ -83,8 +90,9 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
         u, theta, key_select = runner.sample_batch(static, task, state, key_update)
         r = jax.vmap(env.reward_fn)(episodes.raw(task, u), theta)
         state, stats = runner.learn(static, task, hyper, state, u, theta, r, None, key_select)
-        # The solvers' data-dependent loops: under vmap each runs as long as its
-        # slowest run, so their maxima over the batch are what an update costs.
+        # Under vmap a while loop runs as long as its slowest run: the largest counts
+        # over the batch (the dual's iterations, PUBSVE's full sweeps; its support
+        # vectors bound the active-set sweeps' length up to active_size).
         loops = dict(
             dual_iters=stats["method"].dual_iters,
             pubsve_sweeps=stats["upper"].pubsve_sweeps,
@@ -115,7 +123,8 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
             | {f"{k}_max": int(np.max(v)) for k, v in loops.items()}
         )
     times = np.array([r["seconds"] for r in rows[1:]])
-    for k in ("dual_iters_max", "pubsve_sweeps_max", "pubsve_n_sv_max"):
+    # A bare correlation: every count grows with the history, so it is no cause.
+    for k in LOOPS if len(times) > 1 else ():
         counts = np.array([r[k] for r in rows[1:]], float)
         corr = np.corrcoef(counts, times)[0, 1] if np.ptp(counts) > 0 else float("nan")
         print(f"  {k}: {counts.min():.0f}-{counts.max():.0f}, correlation with time {corr:+.2f}")
@@ -136,7 +145,7 @@ def draw(data: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     hist = data["history"]
-    loops = [k for k in ("dual_iters_max", "pubsve_sweeps_max", "pubsve_n_sv_max") if k in hist[0]]
+    loops = [k for k in LOOPS if k in hist[0]]
     ncols = 3 if loops else 2
     fig, axes = plt.subplots(1, ncols, figsize=(4.5 * ncols, 3.4), constrained_layout=True)
     a, b = axes[:2]
@@ -156,13 +165,8 @@ def draw(data: dict, path: Path) -> None:
         c.set_ylabel("peak device memory (GiB, dotted)", color="C1")
         c.set_ylim(bottom=0)
     if loops:  # what a vmapped update waits for: its slowest run's loops
-        labels = {
-            "dual_iters_max": "C-REPS dual iterations",
-            "pubsve_sweeps_max": "PUBSVE full sweeps",
-            "pubsve_n_sv_max": "PUBSVE support vectors",
-        }
         for k in loops:
-            axes[2].plot([r["history"] for r in hist], [r[k] for r in hist], ".-", label=labels[k])
+            axes[2].plot([r["history"] for r in hist], [r[k] for r in hist], ".-", label=LOOPS[k])
         axes[2].set_xlabel("episodes in the history")
         axes[2].set_ylabel("largest over the batch")
         axes[2].set_title("the solvers' data-dependent loops")

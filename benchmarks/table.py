@@ -28,6 +28,7 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
         manifest = json.loads(manifest_path.read_text())
         exp = manifest["config"]["name"]
         last = manifest.get("last_sweep", {})
+        covered = set(last.get("configurations", [])) >= set(manifest["configurations"])
         for name, c in sorted(manifest["configurations"].items()):
             method = c["method"].split("+")[0]
             device = c.get("device", manifest["device"]["kind"])
@@ -52,13 +53,14 @@ def rows(results: Path, benches: dict[str, dict]) -> list[dict]:
                     reference_s=episodes / ref,
                     planned_bytes=c.get("memory_planned_bytes"),
                     peak_bytes=c.get("peak_bytes_in_use"),
-                    # After its run: arrays and file (recorded by sweeps since this column).
+                    # After its run: arrays and file (recorded by sweeps since 3631e55).
                     files_s=(
                         c["prepare_time_s"] + c["write_time_s"] if "write_time_s" in c else None
                     ),
-                    # The experiment's sweep and its folder (figure data, summary).
-                    sweep_s=last.get("wall_time_s"),
-                    folder_s=last.get("write_folder_s"),
+                    # The experiment's last sweep and its folder (figure data, summary),
+                    # where that sweep ran every configuration (not a partial resume).
+                    sweep_s=last.get("wall_time_s") if covered else None,
+                    folder_s=last.get("write_folder_s") if covered else None,
                 )
             )
     return out
@@ -113,10 +115,11 @@ def markdown(table: list[dict], benches: dict[str, dict], timing: dict | None = 
     lines += [
         f"| **all** | {len(table)} | | | | **{total:.0f}** | | | | |",
         "",
-        "Files s: after each configuration's run, its arrays and file (empty where the "
-        "manifest predates this record); sweep s: the experiment's last sweep, compile "
-        "waits, runs and files included; folder s: its folder after the sweep (figure "
-        "data, summary).",
+        "Files s: after each configuration's run, its arrays and file (empty where an "
+        "entry lacks the record: written before 3631e55, or taken back from its file on "
+        "a resume); sweep s: the experiment's last sweep, compile waits, runs and files "
+        "included; folder s: its folder after the sweep (figure data, summary); both "
+        "empty where that sweep ran only some configurations.",
         "",
         "Peak GiB: the device's peak bytes in use after the experiment's last "
         "configuration. Experiments run one after another in one process (in the order "

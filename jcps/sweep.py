@@ -510,12 +510,15 @@ def start_experiment(
     env = envs.make(exp.env, **(exp.env_kwargs | env_switches))
     devices = jax.devices()
     n_dev = len(devices)
-    if devices[0].platform == "cpu" and n_dev > 1:
+    n_local = len(jax.local_devices())  # one CPU device per process (distributed) is fine
+    if devices[0].platform == "cpu" and n_local > 1:
+        import jaxlib
+
         warnings.warn(
-            f"{n_dev} CPU devices (--xla_force_host_platform_device_count?): with jaxlib "
-            "0.10.2 the runs' programs were seen to hang when they run on several CPU "
-            "devices at once (docs/decisions.md, 'Speed'); one CPU device is the safe "
-            "setting",
+            f"{n_local} CPU devices in this process (--xla_force_host_platform_device_count?): "
+            "with jaxlib 0.10.2 the runs' bench-sized programs were seen to hang when they "
+            "ran on two CPU devices at once (docs/decisions.md, 'Speed'; other versions "
+            f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
             stacklevel=2,
         )
     lay = _layout(exp, n_dev)
@@ -672,11 +675,12 @@ class _Sweep(NamedTuple):
             "hash_scheme": 2,
             "config_hash": digest,
         }
-        # What the sweep spends between its runs (arrays, memory analysis, the file):
-        # the table's wall time minus compile waits and runs.
+        # After the run: the arrays and XLA's memory analysis; with write_time_s (the
+        # .npz) most of what the sweep spends between runs (the manifest's write is not
+        # timed).
         entry["prepare_time_s"] = time.perf_counter() - t2
         # The file carries its own manifest entry: a kill between the two writes
-        # loses nothing (resume takes the entry back from the file).
+        # loses nothing but write_time_s (resume takes the entry back from the file).
         arrays["manifest_entry"] = np.array(json.dumps(entry))
         t3 = time.perf_counter()
         if self.writer:

@@ -263,7 +263,7 @@ def test_experiments_started_together_equal_one_at_a_time(tiny, tmp_path):
         manifest = results.load_json(both / "manifest.json")
         assert manifest["last_sweep"]["configurations"] == ["creps__ue50.npz", "creps__ue100.npz"]
         assert all("compile_wait_s" in c for c in manifest["configurations"].values())
-        # The time between runs is accounted for: each file's and the folder's.
+        # The time after each run (arrays, file) and the folder's are recorded.
         assert all(
             c["prepare_time_s"] >= 0 and c["write_time_s"] >= 0
             for c in manifest["configurations"].values()
