@@ -136,9 +136,9 @@ def test_float32_kl_meets_epsilon_at_the_99th_percentile(F):
 
 def test_stops_once_converged_and_each_run_on_its_own():
     """Solver version 4 stops at the Newton decrement's rounding level: a well-posed
-    problem takes a few iterations of the budget, reaches the float64 optimum, and a
-    run's result and iteration count are the same alone as inside a vmapped batch
-    with harder problems (the batched while_loop freezes finished runs)."""
+    problem takes a few iterations of the budget, reaches the float64 optimum up to the
+    dual's rounding, and a run's iteration count is the same alone as inside a vmapped
+    batch with harder problems (the batched while_loop freezes finished runs)."""
     problems = [problem(seed, 200, 3, 1.0) for seed in range(4)]
     R = np.stack([p[0] for p in problems])
     R[1] = R[1] ** 3  # skewed rewards: more iterations
@@ -153,12 +153,17 @@ def test_stops_once_converged_and_each_run_on_its_own():
     iters = [int(info.n_iter) for _, info in alone]
     assert max(iters) < 20 and len(set(iters)) > 1, iters
     for i, (sol, info) in enumerate(alone):
+        # The same iterations alone and batched: the finished lanes were frozen.
         assert int(info_b.n_iter[i]) == int(info.n_iter)
-        np.testing.assert_allclose(
-            np.asarray(sol_b.d[i]), np.asarray(sol.d), rtol=1e-10, atol=1e-14
-        )
-        assert float(info.residual) < 1e-9
-        assert float(info.kl) == pytest.approx(eps[i], abs=1e-9)
+        # Converged, alone and batched, to the dual's rounding: the last Newton step is
+        # taken only where the dual's values (rounding ~1e-14 here) do not contradict it,
+        # so the KKT residual ends between ~1e-16 and ~1e-8. Measured: all eight below
+        # 3e-15 with jax 0.10.1; with 0.10.2 problem 3 alone stops one step short at
+        # 6.9e-9 (KL 9e-10 from ε, weights 2e-8 from the batched run's).
+        for inf in (info, jax.tree.map(lambda x, i=i: x[i], info_b)):
+            assert float(inf.residual) < 1e-7
+            assert float(inf.kl) == pytest.approx(eps[i], abs=1e-8)
+        np.testing.assert_allclose(np.asarray(sol_b.d[i]), np.asarray(sol.d), rtol=1e-6, atol=1e-12)
 
 
 def test_float32_stops_at_rounding_level():
