@@ -90,15 +90,13 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
         u, theta, key_select = runner.sample_batch(static, task, state, key_update)
         r = jax.vmap(env.reward_fn)(episodes.raw(task, u), theta)
         state, stats = runner.learn(static, task, hyper, state, u, theta, r, None, key_select)
-        # Under vmap a while loop runs as long as its slowest run: the largest counts
-        # over the batch (the dual's iterations, PUBSVE's full sweeps; its support
-        # vectors bound the active-set sweeps' length up to active_size).
-        loops = dict(
-            dual_iters=stats["method"].dual_iters,
-            pubsve_sweeps=stats["upper"].pubsve_sweeps,
-            pubsve_n_sv=stats["upper"].pubsve_n_sv,
-        )
-        return state, (stats["mean_reward"], loops)
+        # Per run; their largest over the batch is what the vmapped loops run for.
+        counts = {
+            "dual_iters_max": stats["method"].dual_iters,
+            "pubsve_sweeps_max": stats["upper"].pubsve_sweeps,
+            "pubsve_n_sv_max": stats["upper"].pubsve_n_sv,
+        }
+        return state, (stats["mean_reward"], counts)
 
     init = jax.jit(jax.vmap(lambda k: runner.init(static, task, hyper, k)))
     state, update_keys = init(jax.random.split(jax.random.key(0), n_runs))
@@ -109,8 +107,8 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
     rows = []
     for i in range(static.n_updates):
         t0 = time.perf_counter()
-        state, (reward, loops) = compiled(state, update_keys[:, i])
-        jax.block_until_ready((reward, loops))
+        state, (reward, counts) = compiled(state, update_keys[:, i])
+        jax.block_until_ready((reward, counts))
         dt = time.perf_counter() - t0
         rows.append(
             dict(
@@ -120,7 +118,7 @@ def history_scaling(n_runs: int, n_episodes: int) -> list[dict]:
                 us_per_episode=1e6 * dt / (n_runs * UPDATE_EVERY),
                 peak_bytes=_peak_bytes(),
             )
-            | {f"{k}_max": int(np.max(v)) for k, v in loops.items()}
+            | {k: int(np.max(counts[k])) for k in LOOPS}
         )
     times = np.array([r["seconds"] for r in rows[1:]])
     # A bare correlation: every count grows with the history, so it is no cause.
@@ -164,12 +162,12 @@ def draw(data: dict, path: Path) -> None:
         c.plot([r["history"] for r in hist], [r["peak_bytes"] / 2**30 for r in hist], "C1:")
         c.set_ylabel("peak device memory (GiB, dotted)", color="C1")
         c.set_ylim(bottom=0)
-    if loops:  # what a vmapped update waits for: its slowest run's loops
+    if loops:
         for k in loops:
             axes[2].plot([r["history"] for r in hist], [r[k] for r in hist], ".-", label=LOOPS[k])
         axes[2].set_xlabel("episodes in the history")
         axes[2].set_ylabel("largest over the batch")
-        axes[2].set_title("the solvers' data-dependent loops")
+        axes[2].set_title("solver counts, largest over the batch")
         axes[2].set_ylim(bottom=0)
         axes[2].legend(fontsize=8)
     impl = data.get("pubsve_impl", "unrecorded")

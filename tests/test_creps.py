@@ -155,11 +155,12 @@ def test_stops_once_converged_and_each_run_on_its_own():
     for i, (sol, info) in enumerate(alone):
         # The same iterations alone and batched: the finished lanes were frozen.
         assert int(info_b.n_iter[i]) == int(info.n_iter)
-        # Converged, alone and batched, to the dual's rounding: the last Newton step is
-        # taken only where the dual's values (rounding ~1e-14 here) do not contradict it,
-        # so the KKT residual ends between ~1e-16 and ~1e-8. Measured: all eight below
-        # 3e-15 with jax 0.10.1; with 0.10.2 problem 3 alone stops one step short at
-        # 6.9e-9 (KL 9e-10 from ε, weights 2e-8 from the batched run's).
+        # Converged, alone and batched, to the dual's rounding: a step is taken only
+        # where the trials' dual values allow it (within 8 eps (1 + |g|) near the
+        # optimum), so rounding can stop the solver one step short. Measured: all eight
+        # residuals below 3e-15 with jax 0.10.1; with 0.10.2 problem 3 alone does not
+        # move in its third iteration and ends at its second's residual, 6.9e-9 (KL
+        # 9e-10 from ε, weights 2e-8 from the batched run's, which reached 3e-16).
         for inf in (info, jax.tree.map(lambda x, i=i: x[i], info_b)):
             assert float(inf.residual) < 1e-7
             assert float(inf.kl) == pytest.approx(eps[i], abs=1e-8)
