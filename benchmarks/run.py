@@ -90,6 +90,20 @@ def set_pubsve_impl(args: argparse.Namespace) -> None:
     PUBSVE_IMPL = args.pubsve_impl
 
 
+def provenance() -> dict:
+    """What a benchmark's numbers come from, stored with them: the code (commit, and
+    whether files outside ``results/`` differed from it), the host, the packages and
+    the solvers' versions."""
+    from jcps import creps, svr, sweep
+
+    return {
+        "git": sweep.git_provenance(),
+        "host": platform.node(),
+        "versions": sweep.package_versions(),
+        "solvers": {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION},
+    }
+
+
 def bench_static(spec: FeatureSpec, **settings) -> schema.Static:
     """``schema.make_static`` with PUBSVE's implementation from ``pubsve_impl()``:
     ``make_static``'s own default is the XLA loop everywhere, which on a GPU costs ~40x
@@ -432,7 +446,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(
-            json.dumps({"device": str(device), "pubsve_impl": pubsve_impl(), **rows}, indent=2)
+            json.dumps(
+                {"device": str(device), "pubsve_impl": pubsve_impl(), **provenance(), **rows},
+                indent=2,
+            )
         )
     return 0
 

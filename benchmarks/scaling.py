@@ -34,6 +34,7 @@ from benchmarks.run import (
     add_pubsve_impl_flag,
     bench_jcps,
     bench_static,
+    provenance,
     pubsve_impl,
     set_pubsve_impl,
 )
@@ -171,8 +172,11 @@ def draw(data: dict, path: Path) -> None:
         axes[2].set_ylim(bottom=0)
         axes[2].legend(fontsize=8)
     impl = data.get("pubsve_impl", "unrecorded")
+    git = data.get("git", {})
+    commit = str(git.get("commit", "unrecorded"))[:7] + (" (dirty)" if git.get("dirty") else "")
     fig.suptitle(
-        f"aC-REPS on the contextual Rastrigin, {data['device']}, PUBSVE: {impl}", fontsize=10
+        f"aC-REPS on the contextual Rastrigin, {data['device']}, PUBSVE: {impl}, commit {commit}",
+        fontsize=10,
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=150)
@@ -200,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         pubsve_impl=pubsve_impl(),
         n_episodes=args.episodes,
         history_runs=args.history_runs,
+        **provenance(),
     )
     with jax.default_matmul_precision("highest"):
         data["batch"] = batch_scaling(args.runs, args.episodes)

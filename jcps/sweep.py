@@ -72,7 +72,8 @@ def _git_commit(git: dict) -> str:
     return git["commit"] + ("-dirty" if git["dirty"] else "")
 
 
-def _versions() -> dict[str, str]:
+def package_versions() -> dict[str, str]:
+    """Python's and the numerical packages' versions (those installed)."""
     out = {"python": platform.python_version()}
     for pkg in ("jax", "jaxlib", "numpy", "scipy", "mujoco", "mujoco-mjx"):
         try:
@@ -360,7 +361,7 @@ def _new_manifest(exp, env, devices, sw: dict) -> dict:
         "git_commit": _git_commit(git),
         "git": git,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "versions": _versions(),
+        "versions": package_versions(),
         "device": {
             "platform": devices[0].platform,
             "kind": devices[0].device_kind,

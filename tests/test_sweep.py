@@ -449,3 +449,16 @@ def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monk
     assert sweep.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
     assert sweep.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
     assert sweep.resolve_commit(recorded | {"dirty": False}) is None
+
+
+def test_benchmark_json_names_its_code_packages_and_solvers():
+    """``make bench`` and the scaling benchmark store where their numbers come from."""
+    from benchmarks import run
+    from jcps import creps, pubsve, svr
+
+    p = run.provenance()
+    assert p["git"] == sweep.git_provenance()
+    assert len(p["git"]["commit"]) == 40 or p["git"]["commit"] == "unknown"
+    assert p["versions"]["jax"] == sweep.package_versions()["jax"]
+    assert p["solvers"] == {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION}
+    assert p["host"]
