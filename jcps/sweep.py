@@ -55,7 +55,9 @@ def git_provenance() -> dict:
         files, untracked = [f for f in files if f], [f for f in untracked.split("\0") if f]
         diff = _git("-C", top, "diff", "HEAD", *outside) if files else ""
         for name in untracked:  # new files count too: their names and contents
-            diff += f"\n{name}\n" + hashlib.sha256((Path(top) / name).read_bytes()).hexdigest()
+            path = Path(top) / name  # a link (to a folder, say) by its target
+            data = os.readlink(path).encode() if path.is_symlink() else path.read_bytes()
+            diff += f"\n{name}\n" + hashlib.sha256(data).hexdigest()
         files += untracked
     except (OSError, subprocess.CalledProcessError):
         return {"commit": "unknown", "dirty": None, "diff_sha256": None, "dirty_files": []}

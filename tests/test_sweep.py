@@ -462,3 +462,22 @@ def test_benchmark_json_names_its_code_packages_and_solvers():
     assert p["versions"]["jax"] == sweep.package_versions()["jax"]
     assert p["solvers"] == {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION}
     assert p["host"]
+
+
+def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
+    """An untracked link (a virtual environment linked into a worktree, say) makes the
+    tree dirty by its target; reading it as a file used to lose the whole record."""
+    (tmp_path / "env").mkdir()
+    (tmp_path / "venv").symlink_to(tmp_path / "env")
+
+    def fake_git(*args):
+        if args[-1] == "--show-toplevel":
+            return f"{tmp_path}\n"
+        if args[-1] == "HEAD":
+            return "a" * 40 + "\n"
+        return "venv\0" if "ls-files" in args else ""
+
+    monkeypatch.setattr(sweep, "_git", fake_git)
+    p = sweep.git_provenance()
+    assert p["commit"] == "a" * 40 and p["dirty"] and p["dirty_files"] == ["venv"]
+    assert p["diff_sha256"] is not None
