@@ -352,8 +352,45 @@ def provenance(manifest: dict) -> dict:
         # a device sweep's older .git plus a diff, matched to ``commit`` by sweep --verify
         "recorded_commit": git.get("recorded", {}).get("commit"),
         "configurations": f"{len(confs)} of {n_expected}",
+        # per configuration (recorded since 2026-12-19): the commit and processor of
+        # the sweep that wrote its file; a resumed folder mixes them
+        "written_at": _counts(_short(e.get("git_commit", "unrecorded")) for e in confs.values()),
+        "written_on": _counts(e.get("cpu", "unrecorded") for e in confs.values()),
         "stale": stale,  # files whose config_hash predates the current solvers
     }
+
+
+def _short(commit: str) -> str:
+    """A manifest's "<sha>[-dirty]" as ten hex digits, keeping the suffix."""
+    dirty = commit.endswith("-dirty")
+    return commit.removesuffix("-dirty")[:10] + ("-dirty" if dirty else "")
+
+
+def _counts(values) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return out
+
+
+def written_note(p: dict) -> str | None:
+    """Where the folder's files were computed, where that is more than the manifest's
+    (last sweep's) commit says: "files written at X (4), Y (2); on AMD EPYC, avx512f
+    (6)", or that the files predate the record."""
+    at, on = dict(p.get("written_at", {})), dict(p.get("written_on", {}))
+    n_at, n_on = at.pop("unrecorded", 0), on.pop("unrecorded", 0)
+    if not at and not on:
+        return (
+            f"each file's commit and processor unrecorded ({n_at} files written before they were)"
+        )
+    commit = _short(str(p.get("commit")) + ("-dirty" if p.get("dirty") else ""))
+    parts = []
+    if set(at) != {commit} or n_at:
+        listed = [f"{k} ({n})" for k, n in at.items()] + [f"unrecorded ({n_at})"] * bool(n_at)
+        parts.append("files written at " + ", ".join(listed))
+    listed = [f"{k} ({n})" for k, n in on.items()] + [f"unrecorded ({n_on})"] * bool(n_on)
+    parts.append("on " + ", ".join(listed))
+    return "; ".join(parts)
 
 
 def commit_note(p: dict, width: int = 10) -> str:
@@ -378,6 +415,8 @@ def provenance_line(p: dict) -> str:
         parts.append(f"simulator {p['simulator']}")
     parts.append("solvers " + "; ".join(p["solvers"]))
     parts.append(commit_note(p))
+    if note := written_note(p):
+        parts.append(note)
     parts.append(f"{p['configurations']} (method, update_every) configurations")
     if p.get("stale"):
         parts.append(f"STALE (older solvers): {', '.join(p['stale'])}")

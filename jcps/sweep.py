@@ -85,6 +85,28 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def host_cpu() -> str:
+    """The host's processor and its widest vector instructions, e.g. "AMD EPYC, avx512f".
+
+    XLA compiles CPU code for the host's instruction set, so another processor can
+    round differently (other vector widths and reduction orders); runs are bit-identical
+    only on the same kind of processor (docs/sweeps.md, "Reproducibility")."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and value.strip():
+                    model = value.strip()
+                elif key.strip() in ("flags", "Features"):
+                    flags = set(value.split())
+                    break
+    except OSError:
+        pass
+    isa = next((x for x in ("avx512f", "avx2", "avx", "sse4_2", "asimd") if x in flags), None)
+    return f"{model}, {isa}" if isa else model
+
+
 def compile_workers(n_configs: int) -> int:
     """Threads that compile configurations ahead: half the cores, at most one each."""
     return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
@@ -370,6 +392,7 @@ def _new_manifest(exp, env, devices, sw: dict) -> dict:
             "count": len(devices),
             "processes": jax.process_count(),
             "host": platform.node(),
+            "cpu": host_cpu(),
         },
         "switches": sw,  # the numerical switches this sweep resolved (sweep.switches)
         # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
@@ -667,6 +690,10 @@ class _Sweep(NamedTuple):
             "update_every": ue,
             "device": self.devices[0].device_kind,
             "device_count": len(self.devices),
+            # where this file was computed (a resumed folder mixes sweeps and hosts)
+            "git_commit": self.manifest["git_commit"],
+            "host": platform.node(),
+            "cpu": host_cpu(),
             "compile_time_s": t_compile,  # its own compilation (in parallel with others)
             "compile_wait_s": t1 - t0,  # what the sweep waited for it
             "run_time_s": t2 - t1,

@@ -170,6 +170,13 @@ def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
     np.testing.assert_array_equal(arr["epsilon"], [0.5, 1.0])
     assert manifest["config"]["n_runs"] == 3 and manifest["git_commit"]
     assert "jax" in manifest["versions"] and manifest["device"]["platform"] == "cpu"
+    # Each file records the commit and processor that computed it.
+    for entry in manifest["configurations"].values():
+        assert entry["git_commit"] == manifest["git_commit"]
+        assert entry["cpu"] == manifest["device"]["cpu"] == sweep.host_cpu()
+    p = results.provenance(manifest)
+    assert p["written_on"] == {sweep.host_cpu(): 2}
+    assert results.written_note(p) == f"on {sweep.host_cpu()} (2)"
     # Seeds are shared by the grid points: the initial errors agree.
     np.testing.assert_array_equal(arr["test_error"][0, :, 0], arr["test_error"][1, :, 0])
     rows = results.summarise(manifest, runs)
@@ -481,3 +488,14 @@ def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
     p = sweep.git_provenance()
     assert p["commit"] == "a" * 40 and p["dirty"] and p["dirty_files"] == ["venv"]
     assert p["diff_sha256"] is not None
+
+
+def test_written_note_says_which_files_have_no_record():
+    p = {"commit": "a" * 40, "dirty": False}
+    assert results.written_note(p | {"written_at": {"unrecorded": 3}}) == (
+        "each file's commit and processor unrecorded (3 files written before they were)"
+    )
+    mixed = {"written_at": {"a" * 10: 1, "b" * 10: 2}, "written_on": {"X, avx2": 3}}
+    assert results.written_note(p | mixed) == (
+        f"files written at {'a' * 10} (1), {'b' * 10} (2); on X, avx2 (3)"
+    )
