@@ -863,18 +863,47 @@ def main(argv: list[str] | None = None) -> int:
         if "recorded" in git:
             print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
         return 0
+    message = f"\ninterrupted: finished configurations are in {out} (--resume)"
+    _exit_on_ctrl_c(message)
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        # Compilations still running in the pool's threads would keep the process
-        # alive until they finish; every finished configuration is already on disk.
-        print(f"\ninterrupted: finished configurations are in {out} (--resume)", file=sys.stderr)
-        sys.stderr.flush()
-        os._exit(130)
+        _interrupted(message)
     return 0
+
+
+def _interrupted(message: str):
+    # Compilations still running in the pool's threads would keep the process
+    # alive until they finish; every finished configuration is already on disk.
+    print(message, file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(130)
+
+
+def _exit_on_ctrl_c(message: str) -> None:
+    """Ctrl-C ends the sweep at once, also while the main thread waits inside XLA (a
+    run's chunk, a compilation), where Python's KeyboardInterrupt waits until the call
+    returns: the C-level signal handler writes to a wake-up pipe, and a thread that
+    reads it exits the process (130). Main thread only; elsewhere a no-op."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w)
+
+    def watch():
+        while True:
+            data = os.read(r, 64)
+            if not data or signal.SIGINT in data:
+                _interrupted(message)
+
+    threading.Thread(target=watch, name="ctrl-c", daemon=True).start()
 
 
 if __name__ == "__main__":

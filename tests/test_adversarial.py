@@ -379,3 +379,42 @@ def test_ctrl_c_ends_a_sweep_within_seconds(tmp_path):
     proc.wait(timeout=60)
     assert time.perf_counter() - t < 5
     assert proc.returncode in (130, -signal.SIGINT)
+
+
+def test_ctrl_c_ends_a_sweep_while_xla_runs(tmp_path):
+    """SIGINT while the main thread waits inside a long XLA call: the sweep's handler
+    exits at once (130, its message), where Python's KeyboardInterrupt would wait for
+    the call to return (5.4 s against 0.02 s in a scratch measurement)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "long.py"
+    script.write_text(
+        "import jax, jax.numpy as jnp\n"
+        "from jcps import sweep\n"
+        "sweep._exit_on_ctrl_c('interrupted here')\n"
+        "step = lambda i, v: v * 1.0000001\n"
+        "f = jax.jit(lambda x: jax.lax.fori_loop(0, 2_000_000_000, step, x))\n"
+        "f = f.lower(jnp.ones(4)).compile()\n"
+        "print('running', flush=True)\n"
+        "f(jnp.ones(4)).block_until_ready()\n"
+        "print('finished', flush=True)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        cwd=Path(__file__).resolve().parent.parent,
+        env=dict(os.environ, JAX_PLATFORMS="cpu"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout.readline().strip() == "running"
+    time.sleep(0.5)  # inside the XLA call
+    t = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert "finished" not in out, "the loop ended before the signal: make it longer"
+    assert proc.returncode == 130 and "interrupted here" in err
+    assert time.perf_counter() - t < 2
