@@ -354,6 +354,21 @@ def test_learner_files_corrupted_or_tampered_are_refused(tmp_path):
     assert zipfile.is_zipfile(path)
 
 
+def _popen_with_sigint(*args, **kwargs):
+    """``subprocess.Popen`` with SIGINT at its default in the child. A shell's
+    background job (``make test &``) ignores SIGINT, children inherit that, and Python
+    then installs no handler: the signal would do nothing. A Python-level handler here
+    becomes the default across exec."""
+    import signal
+    import subprocess
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return subprocess.Popen(*args, **kwargs)
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def test_ctrl_c_ends_a_sweep_within_seconds(tmp_path):
     """SIGINT while compilations are queued: the process exits at once (< 5 s), instead
     of waiting for every compilation in the pool (+14 to +20 s before)."""
@@ -364,7 +379,7 @@ def test_ctrl_c_ends_a_sweep_within_seconds(tmp_path):
 
     path = tmp_path / "x.toml"
     path.write_text(TINY.replace("update_every = [50]", "update_every = [10, 20, 25, 50]"))
-    proc = subprocess.Popen(
+    proc = _popen_with_sigint(
         [sys.executable, "-m", "jcps.sweep", str(path), "--out", str(tmp_path / "r"), "--quiet"],
         cwd=Path(__file__).resolve().parent.parent,
         # No persistent compilation cache (make test sets one): from a warm cache the
@@ -402,7 +417,7 @@ def test_ctrl_c_ends_a_sweep_while_xla_runs(tmp_path):
         "f(jnp.ones(4)).block_until_ready()\n"
         "print('finished', flush=True)\n"
     )
-    proc = subprocess.Popen(
+    proc = _popen_with_sigint(
         [sys.executable, str(script)],
         cwd=Path(__file__).resolve().parent.parent,
         env=dict(os.environ, JAX_PLATFORMS="cpu"),
