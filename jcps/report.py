@@ -599,9 +599,12 @@ def _good_table(table: list[dict]) -> bool:
 
 def replicate_marks(exp: Experiment, studies: Path | None) -> str | None:
     """The same seeds and settings rerun in another sweep (the catapult_ridge study
-    holds ridge 1e-4, σ0 = 2 at update every 200 in a batch of 900 runs instead of 250):
-    float32 rounding differs with the batch shape, runs diverge from the first update,
-    and a mark near p = 0.05 can flip. Returns the two sets of marks side by side."""
+    holds ridge 1e-4, σ0 = 2 at update every 200 in another batch of runs): where float32
+    rounding differs with the batch shape, runs diverge from the first update and a mark
+    near p = 0.05 can flip. Returns the two sets of marks side by side, and says where
+    the rerun's arrays are bit-identical to the experiment's (then the matching marks
+    are no independent check: at C-REPS solver version 4 on the CPU, 1,800 runs in one
+    call gave the same arrays as 250)."""
     if studies is None or not (studies / "catapult_ridge" / "manifest.json").exists():
         return None
     hyper = exp.cfg.get("hyper", {})
@@ -635,9 +638,19 @@ def replicate_marks(exp: Experiment, studies: Path | None) -> str | None:
         )
         out.append(f"{name} `{a}` vs `{b}`")
     eps_text = ", ".join(f"{e:g}" for e in eps)
+    identical = all(
+        np.array_equal(exp.array(r, "test_error"), rep.array(r, "test_error"), equal_nan=True)
+        for r in same + [r | {"method": "creps"} for r in same]
+        if (r["method"], 200) in exp.runs and (r["method"], 200) in rep.runs
+    )
+    how = (
+        "bit-identical arrays, so the same marks are no independent check"
+        if identical
+        else "same seeds"
+    )
     return (
         f"rerun of update every 200, ε ∈ {{{eps_text}}} in another batch shape "
-        "(study catapult_ridge, same seeds): " + "; ".join(out)
+        f"(study catapult_ridge, {how}): " + "; ".join(out)
     )
 
 

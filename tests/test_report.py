@@ -180,6 +180,29 @@ def test_divergence_counts_runs_that_reach_the_optimum_and_rise_again():
     assert report.diverged(err).tolist() == [True, False, False]
 
 
+@pytest.mark.skipif(
+    not (PAPER / "studies" / "catapult_ridge" / "manifest.json").exists(), reason="no results"
+)
+def test_the_replicate_says_whether_its_arrays_are_the_experiments():
+    """Fig. 3(b)'s rerun in another batch shape is an independent check only where its
+    arrays differ: the report says which, checked here on the raw files."""
+    text = report.replicate_marks(report.Experiment(PAPER / "catapult"), PAPER / "studies")
+    same = True
+    for method in ("creps", "acreps"):
+        a = np.load(PAPER / "studies" / "catapult_ridge" / f"{method}__ue200.npz")
+        b = np.load(PAPER / "catapult" / f"{method}__ue200.npz")
+        for e in (0.5, 1.0, 2.0):
+            i = np.flatnonzero(
+                (a["ridge"] == 1e-4)
+                & (a["ridge_constant"] == 1.0)
+                & (a["sigma0"] == 2.0)
+                & (a["epsilon"] == e)
+            )[0]
+            j = np.flatnonzero(b["epsilon"] == e)[0]
+            same &= np.array_equal(a["test_error"][i], b["test_error"][j])
+    assert ("bit-identical arrays" in text) == bool(same)
+
+
 @pytest.mark.skipif(not (PAPER / "catapult" / "manifest.json").exists(), reason="no results")
 def test_report_statistics_agree_with_an_independent_recomputation():
     rep = report.build(PAPER)
