@@ -953,9 +953,39 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
                     "rho_positive": pt.get("rho_positive"),
                     "arm_share": pt.get("arm_share"),
                     "source": results.provenance_line(comp["provenance"]),
+                    # runs per call of the round robin's sweep (its rounding; docs/sweeps.md)
+                    "round_robin_batch": _batch_of(folder, "creps+round_robin__ue200.npz"),
                 }
             )
     return rows
+
+
+def _batch_of(folder: Path, name: str) -> int | None:
+    entry = results.load_json(folder / "manifest.json").get("configurations", {}).get(name, {})
+    return entry.get("n_runs_total")
+
+
+def _fig5_round_robin_note(rows: list[dict]) -> str | None:
+    """Where one round-robin configuration (every variant but the velocity penalty
+    leaves it unchanged) reads differently between rows, say why: its sweeps ran other
+    batches of runs."""
+    same = [r for r in rows if r["study"] != "fig5_penalty01"]
+    by_value: dict[str, set] = {}
+    for r in same:
+        by_value.setdefault(f"{r['final_round_robin']:.3f}", set()).add(r["round_robin_batch"])
+    if len(by_value) < 2:
+        return None
+    reads = "; ".join(
+        f"{v} in sweeps of {', '.join(str(b) for b in sorted(bs, key=str))} runs a call"
+        for v, bs in by_value.items()
+    )
+    return (
+        "The round robin is the same configuration and seeds in every row but the velocity "
+        f"penalty's. Its final error reads {reads}: float32 rounding differs with the batch "
+        "shape and grows into other runs (docs/sweeps.md), so a difference of that size "
+        "between two rows is the spread of a rerun, and the p-values of rows with the same "
+        "active runs move with it."
+    )
 
 
 def ridge_study_rows(studies: Path | None) -> list[dict]:
@@ -1207,6 +1237,8 @@ def _md_fig5(t: dict) -> list[str]:
                 for r in t["fig5_studies"]
             ],
         )
+        if note := _fig5_round_robin_note(t["fig5_studies"]):
+            lines += ["", note]
     return lines
 
 

@@ -363,3 +363,13 @@ def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, 
     with pytest.raises(RuntimeError, match="toy failed"):
         jobs.wait()  # ... and its error is raised once every experiment has run
     assert fig1 not in submitted
+
+
+def test_fig5_note_names_the_batches_of_differing_round_robins():
+    def row(study, rr, batch):
+        return {"study": study, "final_round_robin": rr, "round_robin_batch": batch}
+
+    same = [row("catapult_active", 0.625, 100), row("fig5_one_step", 0.625, 100)]
+    assert report._fig5_round_robin_note([*same, row("fig5_penalty01", 0.288, 100)]) is None
+    note = report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 300)])
+    assert "0.625 in sweeps of 100 runs a call; 0.637 in sweeps of 300" in note
