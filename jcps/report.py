@@ -392,6 +392,14 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
             out.append(not_tested(figure, f"best_{exp.cfg['env']}_{method}", words, why))
             continue
         tied = [exp.describe(r).split(" (")[1].rstrip(")") for r in rows if r["tied"]]
+        verdict, rule = _verdict_best(paper_row is pick, paper_row["tied"]), _verdict_best.__doc__
+        if pick["n_runs"] < MIN_PAIRS:  # gated as the paired tests are
+            verdict = NOT_TESTED
+            rule = (
+                f"underpowered: {pick['n_runs']} runs a configuration, fewer than {MIN_PAIRS} "
+                "(the paired tests' floor): a bootstrap interval of the median of so few "
+                "runs spans nearly all of them, and a rerun can pick another. " + rule
+            )
         out.append(
             claim(
                 figure,
@@ -407,8 +415,8 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
                 pick["n_runs"],
                 exp.describe(pick),
                 exp.folder.name,
-                _verdict_best(paper_row is pick, paper_row["tied"]),
-                _verdict_best.__doc__,
+                verdict,
+                rule,
             )
         )
     return out

@@ -373,3 +373,18 @@ def test_fig5_note_names_the_batches_of_differing_round_robins():
     assert report._fig5_round_robin_note([*same, row("fig5_penalty01", 0.288, 100)]) is None
     note = report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 300)])
     assert "0.625 in sweeps of 100 runs a call; 0.637 in sweeps of 300" in note
+
+
+@pytest.mark.parametrize("n_runs, tested", [(4, False), (8, True)])
+def test_best_configuration_claims_are_gated_like_the_paired_tests(tmp_path, n_runs, tested):
+    """With fewer than MIN_PAIRS runs a configuration the pick is not judged."""
+    rng = np.random.default_rng(5)
+    write_folder(
+        tmp_path / "arm", "arm", ["creps", "acreps"], [50, 200], [2.0],
+        lambda m, ue, j: rng.uniform(0.1, 1.0, (n_runs, 6)),
+    )  # fmt: skip
+    claims = report.best_claims(report.Experiment(tmp_path / "arm"), "Fig. 4")
+    assert [c["id"] for c in claims] == ["best_arm_creps", "best_arm_acreps"]
+    for c in claims:
+        assert (c["verdict"] != report.NOT_TESTED) == tested
+        assert ("underpowered" in c["rule"]) != tested
