@@ -86,25 +86,29 @@ def package_versions() -> dict[str, str]:
 
 
 def host_cpu() -> str:
-    """The host's processor and its widest vector instructions, e.g. "AMD EPYC, avx512f".
+    """The host's processor: model, family and model numbers, widest vector
+    instructions and cache size, e.g. "AMD EPYC (family 26, model 2), avx512f, 1024 KB".
 
-    XLA compiles CPU code for the host's instruction set, so another processor can
-    round differently (other vector widths and reduction orders); runs are bit-identical
-    only on the same kind of processor (docs/sweeps.md, "Reproducibility")."""
-    model, flags = platform.processor() or platform.machine(), set()
+    Runs are bit-identical only on the same kind of processor (docs/sweeps.md,
+    "What the same means"): XLA's CPU code and its kernels' blocking depend on it."""
+    info: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
                 key, _, value = line.partition(":")
-                if key.strip() == "model name" and value.strip():
-                    model = value.strip()
-                elif key.strip() in ("flags", "Features"):
-                    flags = set(value.split())
+                key = key.strip()
+                if not key and info:  # the first processor's block is enough
                     break
+                info.setdefault(key, value.strip())
     except OSError:
         pass
+    model = info.get("model name") or platform.processor() or platform.machine()
+    if "cpu family" in info:
+        model += f" (family {info['cpu family']}, model {info.get('model', '?')})"
+    flags = set((info.get("flags") or info.get("Features") or "").split())
     isa = next((x for x in ("avx512f", "avx2", "avx", "sse4_2", "asimd") if x in flags), None)
-    return f"{model}, {isa}" if isa else model
+    parts = [model] + [isa] * bool(isa) + [info["cache size"]] * ("cache size" in info)
+    return ", ".join(parts)
 
 
 def compile_workers(n_configs: int) -> int:
