@@ -92,13 +92,14 @@ def set_pubsve_impl(args: argparse.Namespace) -> None:
 
 def provenance() -> dict:
     """What a benchmark's numbers come from, stored with them: the code (commit, and
-    whether files outside ``results/`` differed from it), the host, the packages and
-    the solvers' versions."""
+    whether files outside ``results/`` differed from it), the host and its processor,
+    the packages and the solvers' versions."""
     from jcps import creps, svr, sweep
 
     return {
         "git": sweep.git_provenance(),
         "host": platform.node(),
+        "cpu": sweep.host_cpu(),  # the host name is the same "vm" on every machine here
         "versions": sweep.package_versions(),
         "solvers": {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION},
     }

@@ -468,7 +468,7 @@ def test_benchmark_json_names_its_code_packages_and_solvers():
     assert len(p["git"]["commit"]) == 40 or p["git"]["commit"] == "unknown"
     assert p["versions"]["jax"] == sweep.package_versions()["jax"]
     assert p["solvers"] == {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION}
-    assert p["host"]
+    assert p["host"] and p["cpu"] == sweep.host_cpu()
 
 
 def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
