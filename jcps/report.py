@@ -646,11 +646,14 @@ def replicate_marks(exp: Experiment, studies: Path | None) -> str | None:
         )
         out.append(f"{name} `{a}` vs `{b}`")
     eps_text = ", ".join(f"{e:g}" for e in eps)
-    identical = all(
-        np.array_equal(exp.array(r, "test_error"), rep.array(r, "test_error"), equal_nan=True)
-        for r in same + [r | {"method": "creps"} for r in same]
+    exp_eps = {r["epsilon"] for r in exp.rows if r["update_every"] == 200}
+    pairs = [
+        (exp.array(r, "test_error"), rep.array(r, "test_error"))
+        for r in [*same, *(r | {"method": "creps"} for r in same)]
         if (r["method"], 200) in exp.runs and (r["method"], 200) in rep.runs
-    )
+        and r["epsilon"] in exp_eps
+    ]  # fmt: skip
+    identical = bool(pairs) and all(np.array_equal(a, b, equal_nan=True) for a, b in pairs)
     how = (
         "bit-identical arrays, so the same marks are no independent check"
         if identical
@@ -981,10 +984,16 @@ def _fig5_round_robin_note(rows: list[dict]) -> str | None:
     by_value: dict[str, set] = {}
     for r in same:
         by_value.setdefault(f"{r['final_round_robin']:.3f}", set()).add(r["round_robin_batch"])
-    if len(by_value) < 2:
+    batches = list(by_value.values())
+    # only where the values split along the batch sizes (recorded, and different)
+    if (
+        len(by_value) < 2
+        or None in set().union(*batches)
+        or any(a & b for i, a in enumerate(batches) for b in batches[i + 1 :])
+    ):
         return None
     reads = "; ".join(
-        f"{v} in sweeps of {', '.join(str(b) for b in sorted(bs, key=str))} runs a call"
+        f"{v} in sweeps of {', '.join(str(b) for b in sorted(bs))} runs a call"
         for v, bs in by_value.items()
     )
     return (

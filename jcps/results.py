@@ -378,6 +378,8 @@ def written_note(p: dict) -> str | None:
     (last sweep's) commit says: "files written at X (4), Y (2); on AMD EPYC, avx512f
     (6)", or that the files predate the record."""
     at, on = dict(p.get("written_at", {})), dict(p.get("written_on", {}))
+    if not at and not on:  # no configurations yet
+        return None
     n_at, n_on = at.pop("unrecorded", 0), on.pop("unrecorded", 0)
     if not at and not on:
         return (

@@ -18,6 +18,7 @@ import os
 import platform
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -56,7 +57,12 @@ def git_provenance() -> dict:
         diff = _git("-C", top, "diff", "HEAD", *outside) if files else ""
         for name in untracked:  # new files count too: their names and contents
             path = Path(top) / name  # a link (to a folder, say) by its target
-            data = os.readlink(path).encode() if path.is_symlink() else path.read_bytes()
+            if path.is_symlink():
+                data = os.fsencode(os.readlink(path))
+            elif path.is_dir():  # a nested repository ("sub/"): its name only
+                data = b""
+            else:
+                data = path.read_bytes()
             diff += f"\n{name}\n" + hashlib.sha256(data).hexdigest()
         files += untracked
     except (OSError, subprocess.CalledProcessError):
@@ -868,7 +874,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
         return 0
     message = f"\ninterrupted: finished configurations are in {out} (--resume)"
-    _exit_on_ctrl_c(message)
+    restore = _exit_on_ctrl_c(message)
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
     except ValueError as err:
@@ -876,38 +882,57 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         _interrupted(message)
+    finally:
+        restore()
     return 0
+
+
+_INTERRUPTED = threading.Lock()
 
 
 def _interrupted(message: str):
     # Compilations still running in the pool's threads would keep the process
     # alive until they finish; every finished configuration is already on disk.
-    print(message, file=sys.stderr)
-    sys.stderr.flush()
-    os._exit(130)
+    # Once: the watcher and KeyboardInterrupt can both get here.
+    with _INTERRUPTED:
+        print(message, file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(130)
 
 
-def _exit_on_ctrl_c(message: str) -> None:
+def _exit_on_ctrl_c(message: str) -> Callable[[], None]:
     """Ctrl-C ends the sweep at once, also while the main thread waits inside XLA (a
     run's chunk, a compilation), where Python's KeyboardInterrupt waits until the call
     returns: the C-level signal handler writes to a wake-up pipe, and a thread that
-    reads it exits the process (130). Main thread only; elsewhere a no-op."""
+    reads it exits the process (130). Returns what undoes it (the earlier wake-up fd
+    back, the pipe closed, the thread ended). Main thread only; elsewhere, or where
+    the platform has no such pipe, a no-op."""
     import signal
-    import threading
 
     if threading.current_thread() is not threading.main_thread():
-        return
+        return lambda: None
     r, w = os.pipe()
     os.set_blocking(w, False)
-    signal.set_wakeup_fd(w)
+    try:
+        old = signal.set_wakeup_fd(w)
+    except ValueError:  # e.g. Windows, which wants a socket
+        os.close(r)
+        os.close(w)
+        return lambda: None
 
     def watch():
-        while True:
-            data = os.read(r, 64)
-            if not data or signal.SIGINT in data:
+        while data := os.read(r, 64):  # empty: the pipe was closed, stop watching
+            if signal.SIGINT in data:
                 _interrupted(message)
+        os.close(r)
 
     threading.Thread(target=watch, name="ctrl-c", daemon=True).start()
+
+    def restore():
+        signal.set_wakeup_fd(old)
+        os.close(w)
+
+    return restore
 
 
 if __name__ == "__main__":

@@ -425,11 +425,38 @@ def test_ctrl_c_ends_a_sweep_while_xla_runs(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    assert proc.stdout.readline().strip() == "running"
-    time.sleep(0.5)  # inside the XLA call
-    t = time.perf_counter()
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    try:
+        assert proc.stdout.readline().strip() == "running"
+        time.sleep(0.5)  # inside the XLA call
+        t = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()  # never leave the long loop running
     assert "finished" not in out, "the loop ended before the signal: make it longer"
     assert proc.returncode == 130 and "interrupted here" in err
     assert time.perf_counter() - t < 2
+
+
+def test_the_ctrl_c_watcher_is_undone_after_the_sweep():
+    """``sweep.main`` restores the earlier wake-up fd and stops its watcher, so a later
+    Ctrl-C in the same process (IPython, a test calling main) is Python's again."""
+    import signal
+    import threading
+
+    from jcps import sweep
+
+    def current():
+        fd = signal.set_wakeup_fd(-1)
+        signal.set_wakeup_fd(fd)
+        return fd
+
+    before = current()
+    restore = sweep._exit_on_ctrl_c("interrupted")
+    assert current() not in (before, -1)  # the watcher's pipe
+    restore()
+    assert current() == before
+    for thread in threading.enumerate():
+        if thread.name == "ctrl-c":
+            thread.join(timeout=5)  # the closed pipe ends it
+            assert not thread.is_alive()

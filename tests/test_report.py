@@ -373,6 +373,9 @@ def test_fig5_note_names_the_batches_of_differing_round_robins():
     assert report._fig5_round_robin_note([*same, row("fig5_penalty01", 0.288, 100)]) is None
     note = report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 300)])
     assert "0.625 in sweeps of 100 runs a call; 0.637 in sweeps of 300" in note
+    # same batches (or unrecorded ones): the note would name a cause it has not seen
+    assert report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 100)]) is None
+    assert report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, None)]) is None
 
 
 @pytest.mark.parametrize("n_runs, tested", [(4, False), (8, True)])

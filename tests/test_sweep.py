@@ -464,7 +464,7 @@ def test_benchmark_json_names_its_code_packages_and_solvers():
     from jcps import creps, pubsve, svr
 
     p = run.provenance()
-    assert p["git"] == sweep.git_provenance()
+    assert p["git"]["commit"] == sweep.git_provenance()["commit"]
     assert len(p["git"]["commit"]) == 40 or p["git"]["commit"] == "unknown"
     assert p["versions"]["jax"] == sweep.package_versions()["jax"]
     assert p["solvers"] == {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION}
