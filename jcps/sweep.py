@@ -111,10 +111,13 @@ def host_cpu() -> str:
     model = info.get("model name") or platform.processor() or platform.machine()
     if "cpu family" in info:
         model += f" (family {info['cpu family']}, model {info.get('model', '?')})"
+    elif "CPU part" in info:  # Arm: no model name; the implementer and part identify it
+        model += f" (implementer {info.get('CPU implementer', '?')}, part {info['CPU part']})"
     flags = set((info.get("flags") or info.get("Features") or "").split())
-    isa = next((x for x in ("avx512f", "avx2", "avx", "sse4_2", "asimd") if x in flags), None)
-    parts = [model] + [isa] * bool(isa) + [info["cache size"]] * ("cache size" in info)
-    return ", ".join(parts)
+    widest = ("avx512f", "avx2", "avx", "sse4_2", "sve2", "sve", "asimd")
+    isa = next((x for x in widest if x in flags), None)
+    parts = [model, isa, info.get("cache size")]
+    return ", ".join(p for p in parts if p)
 
 
 def compile_workers(n_configs: int) -> int:

@@ -181,7 +181,9 @@ def test_divergence_counts_runs_that_reach_the_optimum_and_rise_again():
 
 
 @pytest.mark.skipif(
-    not (PAPER / "studies" / "catapult_ridge" / "manifest.json").exists(), reason="no results"
+    not (PAPER / "studies" / "catapult_ridge" / "manifest.json").exists()
+    or not (PAPER / "catapult" / "manifest.json").exists(),
+    reason="no results",
 )
 def test_the_replicate_says_whether_its_arrays_are_the_experiments():
     """Fig. 3(b)'s rerun in another batch shape is an independent check only where its

@@ -499,3 +499,27 @@ def test_written_note_says_which_files_have_no_record():
     assert results.written_note(p | mixed) == (
         f"files written at {'a' * 10} (1), {'b' * 10} (2); on X, avx2 (3)"
     )
+
+
+def test_host_cpu_names_x86_and_arm_processors(monkeypatch, tmp_path):
+    import builtins
+
+    x86 = "processor\t: 0\nmodel name\t: AMD EPYC\ncpu family\t: 26\nmodel\t\t: 2\n"
+    x86 += "cache size\t: 1024 KB\nflags\t\t: fpu sse4_2 avx avx2 avx512f\n\nprocessor\t: 1\n"
+    arm = "processor\t: 0\nFeatures\t: fp asimd sve sve2\nCPU implementer\t: 0x41\n"
+    arm += "CPU part\t: 0xd4f\n\n"
+    real_open = builtins.open
+    for text, expected in (
+        (x86, "AMD EPYC (family 26, model 2), avx512f, 1024 KB"),
+        (arm, "(implementer 0x41, part 0xd4f), sve2"),
+    ):
+        (tmp_path / "cpuinfo").write_text(text)
+        monkeypatch.setattr(
+            builtins,
+            "open",
+            lambda f, *a, **k: real_open(
+                tmp_path / "cpuinfo" if f == "/proc/cpuinfo" else f, *a, **k
+            ),
+        )
+        assert sweep.host_cpu().endswith(expected)
+        monkeypatch.setattr(builtins, "open", real_open)
