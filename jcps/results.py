@@ -21,6 +21,7 @@ import io
 import json
 import os
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -354,8 +355,10 @@ def provenance(manifest: dict) -> dict:
         "configurations": f"{len(confs)} of {n_expected}",
         # per configuration (recorded since 2026-12-19): the commit and processor of
         # the sweep that wrote its file; a resumed folder mixes them
-        "written_at": _counts(_short(e.get("git_commit", "unrecorded")) for e in confs.values()),
-        "written_on": _counts(e.get("cpu", "unrecorded") for e in confs.values()),
+        "written_at": dict(
+            Counter(_short(e.get("git_commit", "unrecorded")) for e in confs.values())
+        ),
+        "written_on": dict(Counter(e.get("cpu", "unrecorded") for e in confs.values())),
         "stale": stale,  # files whose config_hash predates the current solvers
     }
 
@@ -364,13 +367,6 @@ def _short(commit: str) -> str:
     """A manifest's "<sha>[-dirty]" as ten hex digits, keeping the suffix."""
     dirty = commit.endswith("-dirty")
     return commit.removesuffix("-dirty")[:10] + ("-dirty" if dirty else "")
-
-
-def _counts(values) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for v in values:
-        out[v] = out.get(v, 0) + 1
-    return out
 
 
 def written_note(p: dict) -> str | None:

@@ -705,8 +705,8 @@ class _Sweep(NamedTuple):
             "device_count": len(self.devices),
             # where this file was computed (a resumed folder mixes sweeps and hosts)
             "git_commit": self.manifest["git_commit"],
-            "host": platform.node(),
-            "cpu": host_cpu(),
+            "host": self.manifest["device"]["host"],
+            "cpu": self.manifest["device"]["cpu"],
             "compile_time_s": t_compile,  # its own compilation (in parallel with others)
             "compile_wait_s": t1 - t0,  # what the sweep waited for it
             "run_time_s": t2 - t1,
