@@ -79,6 +79,12 @@ def joint_targets(w_flat, start=START, goal=GOAL):
     return y
 
 
+# For the host-side callers (``release_state_c``: examples, figures, tests): called
+# eagerly, the DMP's integration dispatched op by op took ~0.1 s a throw on the CPU,
+# twenty times C MuJoCo's own stepping.
+_joint_targets_jit = jax.jit(joint_targets)
+
+
 def landing_point(pos, vel):
     """Where a ball released at pos [3] with velocity vel [3] meets z = 0 (x, y)."""
     z = jnp.maximum(pos[2], 0.0)
@@ -240,7 +246,7 @@ def release_state_c(model, w_flat, n_control_steps: int = RELEASE_STEP):
     """The same rollout in the C simulator (float64): ball position, velocity, qpos."""
     import mujoco
 
-    targets = np.asarray(joint_targets(jnp.asarray(w_flat)), dtype=np.float64)
+    targets = np.asarray(_joint_targets_jit(jnp.asarray(w_flat)), dtype=np.float64)
     data = mujoco.MjData(model)
     data.qpos[:] = targets[0]
     qpos = [targets[0].copy()]

@@ -106,7 +106,11 @@ def shoot(s, a) -> np.ndarray:
     bad = (s[:, 0] < lo) | (s[:, 0] > hi) | ~np.isfinite(s[:, 0])
     if np.any(bad):
         raise ValueError(f"catapult: context {s[bad, 0][0]} lies outside [{lo}, {hi}]")
-    return np.asarray(jax.vmap(reward)(jnp.asarray(s), jnp.asarray(a)))
+    return np.asarray(_batched_reward(jnp.asarray(s), jnp.asarray(a)))
+
+
+# Jitted once per batch size: called eagerly, one shot took ~16 ms on the CPU, op by op.
+_batched_reward = jax.jit(jax.vmap(reward))
 
 
 def best_rewards(
