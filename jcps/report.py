@@ -515,10 +515,11 @@ def divergence_summary(exp: Experiment) -> tuple[str, str, int]:
 
 def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
     """At the Rastrigin's own ridge (1e-10) and, where the study exists, at the authors'
-    library's 1e-4: the verdict is the better of the two, and the text says which."""
+    library's 1e-4: reproduced only if at both ridges, not reproduced if at neither,
+    partly otherwise (a finding that holds at one ridge of two depends on the ridge;
+    taking the better of the two would give the claim two chances)."""
     stat, verdict, n = divergence_summary(exp)
     source = "rastrigin"
-    order = [REPRODUCED, PARTLY, NOT_REPRODUCED]
     if studies is not None and (studies / "rastrigin_ridge" / "manifest.json").exists():
         st = Experiment(studies / "rastrigin_ridge")
         if not st.missing():
@@ -526,7 +527,7 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
             stat += f"; study rastrigin_ridge, {st_stat}"
             n += st_n
             source += ", studies/rastrigin_ridge"
-            verdict = min(verdict, st_verdict, key=order.index)
+            verdict = _both_ridges(verdict, st_verdict)
     return claim(
         "Fig. 2",
         "fig2_diverge",
@@ -537,8 +538,14 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
         "every C-REPS configuration, at each ridge",
         source,
         verdict,
-        _verdict_diverge.__doc__ + " At either ridge (1e-10 here, 1e-4 in the study).",
+        _verdict_diverge.__doc__ + " " + _both_ridges.__doc__,
     )
+
+
+def _both_ridges(here: str, study: str) -> str:
+    """With the study, each ridge (1e-10 here, 1e-4 in the study) is judged so: the
+    verdict is that where both agree, partly where they differ."""
+    return here if here == study else PARTLY
 
 
 def wilcoxon_tables(

@@ -393,3 +393,13 @@ def test_best_configuration_claims_are_gated_like_the_paired_tests(tmp_path, n_r
     for c in claims:
         assert (c["verdict"] != report.NOT_TESTED) == tested
         assert ("underpowered" in c["rule"]) != tested
+
+
+def test_divergence_verdict_needs_both_ridges():
+    """A divergence seen at one ridge of two is partly reproduced, not reproduced."""
+    R, P, N = report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED
+    assert report._both_ridges(R, N) == P
+    assert report._both_ridges(N, R) == P
+    assert report._both_ridges(R, P) == P
+    assert report._both_ridges(R, R) == R
+    assert report._both_ridges(N, N) == N
