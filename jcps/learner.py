@@ -189,6 +189,7 @@ class Learner:
         self._observe = jax.jit(partial(runner.observe, static))
         self._learn = jax.jit(partial(runner.learn, static, self._task))
         self._sample_at = jax.jit(self._sample_for_context)
+        self._mean_at = jax.jit(self._mean_for_context)  # eager, ~1 ms a call on the CPU
         state, keys = jax.jit(partial(runner.init, static, self._task))(hyper, jax.random.key(seed))
         self._state = state
         self._update_keys = keys
@@ -196,6 +197,11 @@ class Learner:
         self._new_batch()
 
     # ----------------------------------------------------------------- internals
+    def _mean_for_context(self, state, u):
+        phi = features.apply(self.static.features, state.feature_params, u)
+        lo, hi = self._task.action_low, self._task.action_high
+        return policy.mean(state.method.policy, phi, lo, hi)
+
     def _sample_for_context(self, state, u, key):
         phi = features.apply(self.static.features, state.feature_params, u)
         task = self._task
@@ -252,9 +258,7 @@ class Learner:
         """The deterministic policy's parameters W φ(s) for one raw context."""
         s = _one_context(*self._box, context)
         u = jnp.asarray((s - self._box[0]) / (self._box[1] - self._box[0]), jnp.result_type(float))
-        phi = features.apply(self.static.features, self._state.feature_params, u)
-        lo, hi = self._task.action_low, self._task.action_high
-        return np.asarray(policy.mean(self._state.method.policy, phi, lo, hi))
+        return np.asarray(self._mean_at(self._state, u))
 
     def ask(self, context=None) -> tuple[np.ndarray, np.ndarray]:
         """The next episode: (raw context [M], parameters [N]) to run.
