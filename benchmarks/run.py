@@ -21,17 +21,10 @@ from jcps import envs, kernels, pubsve, runner, schema
 from jcps.features import FeatureSpec
 
 
-def bench_reference(
-    n_episodes: int,
-    update_every: int,
-    method: str = "creps",
-    env_name: str = "rastrigin",
-    repeat: int = 3,
-) -> dict:
+def _reference_call(n_episodes: int, update_every: int, method: str, env_name: str):
     """(a) One episode at a time in NumPy/SciPy/scikit-learn, one run (the authors' style),
-    on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's).
-    The median of ``repeat`` runs from the same seed after one untimed run, as jcps's
-    side is the median of three calls after a warm-up: a first run also times
+    on the Rastrigin or the catapult (a NumPy reward and Nyström features, as jcps's),
+    from seed 0, as a callable, after one untimed run: a first run also times
     scikit-learn's import (the aC-REPS loop imports it on its first call)."""
     loop = {
         "creps": reference.creps_loop,
@@ -49,20 +42,30 @@ def bench_reference(
             features=reference.nystroem_features(10, 10.0),
             initial_mean=(np.pi / 4, 7.5),
         )
-    times = []
-    for i in range(repeat + 1):  # the first run is the warm-up
+
+    def call():
         rng = np.random.default_rng(0)
-        t0 = time.perf_counter()
         loop(n_episodes=n_episodes, update_every=update_every, epsilon=1.0, rng=rng, **task)
-        if i:
-            times.append(time.perf_counter() - t0)
+
+    call()  # the warm-up
+    return call
+
+
+def _timed(call) -> float:
+    t0 = time.perf_counter()
+    call()
+    return time.perf_counter() - t0
+
+
+def _rate(runs: int, episodes: int, times: list[float], **extra) -> dict:
     dt = float(np.median(times))
     return {
-        "runs": 1,
-        "episodes": n_episodes,
+        "runs": runs,
+        "episodes": episodes,
         "seconds": dt,
         "all_seconds": times,
-        "episodes_per_s": n_episodes / dt,
+        "episodes_per_s": episodes / dt,
+        **extra,
     }
 
 
@@ -121,7 +124,22 @@ def bench_jcps(
     env_name: str = "rastrigin",
     context_selection: str = "uniform",
 ) -> dict:
-    """(b) jcps: n_runs seeds vmapped in one jitted run."""
+    """(b) jcps: n_runs seeds vmapped in one jitted run, the median of three calls."""
+    call, total, t_compile = _jcps_call(
+        n_runs, n_episodes, update_every, method, env_name, context_selection
+    )
+    return _rate(n_runs, total, [_timed(call) for _ in range(3)], compile_s=t_compile)
+
+
+def _jcps_call(
+    n_runs: int,
+    n_episodes: int,
+    update_every: int,
+    method: str = "creps",
+    env_name: str = "rastrigin",
+    context_selection: str = "uniform",
+):
+    """The compiled, warmed-up run as a callable; its episodes and compile time."""
     env = envs.make(env_name)
     spec = (
         FeatureSpec("quadratic", 1)
@@ -141,20 +159,41 @@ def bench_jcps(
     t0 = time.perf_counter()
     compiled = run.lower(hyper, keys).compile()
     t_compile = time.perf_counter() - t0
-    jax.block_until_ready(compiled(hyper, keys))  # warm-up
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
+
+    def call():
         jax.block_until_ready(compiled(hyper, keys))
-        times.append(time.perf_counter() - t0)
-    dt = float(np.median(times))
-    total = n_runs * static.n_episodes
+
+    call()  # the warm-up
+    return call, n_runs * static.n_episodes, t_compile
+
+
+def bench_pair(
+    n_runs: int,
+    n_episodes: int,
+    update_every: int,
+    method: str,
+    env_name: str = "rastrigin",
+    ref_episodes: int = 2000,
+    pairs: int = 5,
+) -> dict:
+    """The reference loop and jcps timed in turn, ``pairs`` times, after a warm-up of
+    each: each pair's ratio is measured under the same load, so the machine's drift
+    (one side's rate moved by up to a third between three runs of ``make bench`` at
+    44b9136, which timed each side's three calls apart) cancels. The
+    ratio is the median of the pairs' ratios; each side's rate the median of its
+    times."""
+    ref_call = _reference_call(ref_episodes, update_every, method, env_name)
+    call, total, t_compile = _jcps_call(n_runs, n_episodes, update_every, method, env_name)
+    ref_t, ours_t = [], []
+    for _ in range(pairs):
+        ref_t.append(_timed(ref_call))
+        ours_t.append(_timed(call))
+    ratios = [(total / b) / (ref_episodes / a) for a, b in zip(ref_t, ours_t, strict=True)]
     return {
-        "runs": n_runs,
-        "episodes": total,
-        "seconds": dt,
-        "compile_s": t_compile,
-        "episodes_per_s": total / dt,
+        "reference": _rate(1, ref_episodes, ref_t),
+        "jcps": _rate(n_runs, total, ours_t, compile_s=t_compile),
+        "ratio": float(np.median(ratios)),
+        "pair_ratios": ratios,
     }
 
 
@@ -338,15 +377,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
     rows = {}
     for method in ("creps", "acreps", "ccmaes"):
-        ref = bench_reference(args.ref_episodes, args.update_every, method)
         # aC-REPS's cost per episode grows with the history: both sides get the same length.
         n_ours = args.ref_episodes if method == "acreps" else args.episodes
-        ours = bench_jcps(args.runs, n_ours, args.update_every, method)
-        rows[method] = {
-            "reference": ref,
-            "jcps": ours,
-            "ratio": ours["episodes_per_s"] / ref["episodes_per_s"],
-        }
+        rows[method] = bench_pair(
+            args.runs, n_ours, args.update_every, method, ref_episodes=args.ref_episodes
+        )
     print(
         f"\ncontextual Rastrigin, update every {args.update_every}, N_upd = 200, eps = 1; "
         f"reference {args.ref_episodes} episodes; jcps C-REPS {args.episodes}, "
@@ -367,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{ours['seconds']:>8.2f} {ours['episodes_per_s']:>12,.0f} "
             f"{ours['compile_s']:>10.1f}"
         )
-        print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x")
+        pairs = ", ".join(f"{x:,.0f}" for x in row["pair_ratios"])
+        print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x (median of pairs {pairs})")
     # Active context selection steps the episodes one by one (a lax.scan inside each
     # update); the batched runner evaluates them at once. Same work, same machine.
     selection = {
@@ -385,19 +421,16 @@ def main(argv: list[str] | None = None) -> int:
     # Nyström features, a NumPy reward transcribed from jcps's and tested equal).
     catapult = {}
     for method in ("creps", "acreps"):
-        ref = bench_reference(args.ref_episodes, args.update_every, method, "catapult")
         n_ours = args.ref_episodes if method == "acreps" else args.episodes
-        ours = bench_jcps(args.runs, n_ours, args.update_every, method, "catapult")
-        catapult[method] = {
-            "reference": ref,
-            "jcps": ours,
-            "ratio": ours["episodes_per_s"] / ref["episodes_per_s"],
-        }
+        catapult[method] = bench_pair(
+            args.runs, n_ours, args.update_every, method, "catapult", args.ref_episodes
+        )
     print(f"\ncatapult, update every {args.update_every}, eps = 1: jcps vs the NumPy loop")
     for method, row in catapult.items():
         print(
             f"{method:8} reference {row['reference']['episodes_per_s']:>10,.0f} episodes/s, "
-            f"jcps {row['jcps']['episodes_per_s']:>12,.0f}: {row['ratio']:,.0f}x"
+            f"jcps {row['jcps']['episodes_per_s']:>12,.0f}: {row['ratio']:,.0f}x "
+            f"(pairs {', '.join(f'{x:,.0f}' for x in row['pair_ratios'])})"
         )
     rows["catapult"] = catapult
     rows["arm"] = bench_arm((4096, 16384, 65536) if device.platform == "gpu" else (256,))
