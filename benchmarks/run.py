@@ -34,7 +34,7 @@ def _reference_call(n_episodes: int, update_every: int, method: str, env_name: s
     if env_name == "rastrigin":
         env = envs.make("rastrigin")
         task = dict(reward=lambda s, a: reference.rastrigin_reward(env.params, np.array([s]), a))
-    else:  # the catapult's boxes, initial mean and features (bench_jcps's)
+    else:  # the catapult's boxes, initial mean and features (_jcps_call's)
         task = dict(
             reward=lambda s, a: reference.catapult_reward(np.array([s]), a),
             context_box=(2.0, 10.0),
@@ -176,23 +176,31 @@ def bench_pair(
     ref_episodes: int = 2000,
     pairs: int = 5,
 ) -> dict:
-    """The reference loop and jcps timed in turn, ``pairs`` times, after a warm-up of
-    each: each pair's ratio is measured under the same load, so the machine's drift
-    (one side's rate moved by up to a third between three runs of ``make bench`` at
-    44b9136, which timed each side's three calls apart) cancels. The
-    ratio is the median of the pairs' ratios; each side's rate the median of its
-    times."""
+    """The reference loop and jcps timed in turn, ``pairs`` times after a warm-up of
+    each, the order alternating (reference first in even pairs, jcps first in odd):
+    drift slower than one pair then moves both of a pair's times. ``ratio`` is the
+    median of the pairs' ratios; ``ratio_of_medians``, the quotient of each side's
+    median rate, is the statistic of the runs before 027e920 (each side's calls timed
+    apart). Over four runs at 027e920 the two agreed to a few percent, and the
+    pairs' times were not consistently correlated: the noise here is mostly not
+    shared by the two sides, so pairing reduces little of it."""
     ref_call = _reference_call(ref_episodes, update_every, method, env_name)
     call, total, t_compile = _jcps_call(n_runs, n_episodes, update_every, method, env_name)
     ref_t, ours_t = [], []
-    for _ in range(pairs):
-        ref_t.append(_timed(ref_call))
-        ours_t.append(_timed(call))
+    for i in range(pairs):
+        if i % 2:
+            ours_t.append(_timed(call))
+            ref_t.append(_timed(ref_call))
+        else:
+            ref_t.append(_timed(ref_call))
+            ours_t.append(_timed(call))
     ratios = [(total / b) / (ref_episodes / a) for a, b in zip(ref_t, ours_t, strict=True)]
+    ref, ours = _rate(1, ref_episodes, ref_t), _rate(n_runs, total, ours_t, compile_s=t_compile)
     return {
-        "reference": _rate(1, ref_episodes, ref_t),
-        "jcps": _rate(n_runs, total, ours_t, compile_s=t_compile),
+        "reference": ref,
+        "jcps": ours,
         "ratio": float(np.median(ratios)),
+        "ratio_of_medians": ours["episodes_per_s"] / ref["episodes_per_s"],
         "pair_ratios": ratios,
     }
 
@@ -403,7 +411,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{ours['compile_s']:>10.1f}"
         )
         pairs = ", ".join(f"{x:,.0f}" for x in row["pair_ratios"])
-        print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x (median of pairs {pairs})")
+        print(
+            f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x (median of pairs {pairs}; "
+            f"ratio of the medians {row['ratio_of_medians']:,.0f}x)"
+        )
     # Active context selection steps the episodes one by one (a lax.scan inside each
     # update); the batched runner evaluates them at once. Same work, same machine.
     selection = {
@@ -430,7 +441,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{method:8} reference {row['reference']['episodes_per_s']:>10,.0f} episodes/s, "
             f"jcps {row['jcps']['episodes_per_s']:>12,.0f}: {row['ratio']:,.0f}x "
-            f"(pairs {', '.join(f'{x:,.0f}' for x in row['pair_ratios'])})"
+            f"(pairs {', '.join(f'{x:,.0f}' for x in row['pair_ratios'])}; "
+            f"ratio of the medians {row['ratio_of_medians']:,.0f}x)"
         )
     rows["catapult"] = catapult
     rows["arm"] = bench_arm((4096, 16384, 65536) if device.platform == "gpu" else (256,))

@@ -189,7 +189,8 @@ class Learner:
         self._observe = jax.jit(partial(runner.observe, static))
         self._learn = jax.jit(partial(runner.learn, static, self._task))
         self._sample_at = jax.jit(self._sample_for_context)
-        self._mean_at = jax.jit(self._mean_for_context)  # eager, ~1 ms a call on the CPU
+        # jitted: run op by op, mean() took ~1 ms a call on the CPU (0.06 ms jitted)
+        self._mean_at = jax.jit(self._mean_for_context)
         state, keys = jax.jit(partial(runner.init, static, self._task))(hyper, jax.random.key(seed))
         self._state = state
         self._update_keys = keys

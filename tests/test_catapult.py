@@ -57,6 +57,17 @@ def test_best_reward_bounds_every_sample():
     np.testing.assert_allclose(rb, value, atol=1e-12)
 
 
+def test_shoot_returns_the_jitted_reward():
+    """``shoot`` (host-side, jitted once per batch size) gives ``reward``'s values, for
+    a batch and for one shot, to float32 rounding."""
+    rng = np.random.default_rng(1)
+    s = rng.uniform(2, 10, 64)
+    a = np.stack([rng.uniform(0, np.pi / 2, 64), rng.uniform(5, 10, 64)], 1)
+    ref = np.asarray(jax.vmap(catapult.reward)(jnp.asarray(s[:, None]), jnp.asarray(a)))
+    np.testing.assert_allclose(catapult.shoot(s, a), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(catapult.shoot(s[3], a[3]), ref[3:4], rtol=1e-5, atol=1e-5)
+
+
 def test_bad_input():
     with pytest.raises(ValueError, match="outside"):
         catapult.shoot([11.0], [[0.5, 7.0]])

@@ -111,6 +111,24 @@ def test_save_load_continue_equals_an_uninterrupted_run(tmp_path, selection):
             learner.tell(REWARDS(s[None], theta[None])[0])
     np.testing.assert_array_equal(a.policy.W, b.policy.W)
     np.testing.assert_array_equal(a.policy.Sigma, b.policy.Sigma)
+    # mean() (jitted) reads the current state: W φ(s) computed op by op, after updates
+    # and after a load
+    for learner in (a, b):
+        for s in (ENV.context_low, 0.5 * (ENV.context_low + ENV.context_high)):
+            np.testing.assert_allclose(learner.mean(s), _eager_mean(learner, s), rtol=1e-5)
+    assert not np.allclose(a.mean(ENV.context_low), ENV.initial_mean)  # it has learned
+
+
+def _eager_mean(learner, s):
+    from jcps import features, policy
+
+    lo, hi = (np.asarray(x, float) for x in (ENV.context_low, ENV.context_high))
+    u = jax.numpy.asarray((np.asarray(s, float) - lo) / (hi - lo), jax.numpy.result_type(float))
+    state = learner._state
+    phi = features.apply(learner.static.features, state.feature_params, u)
+    return np.asarray(
+        policy.mean(state.method.policy, phi, learner._task.action_low, learner._task.action_high)
+    )
 
 
 def test_bad_input_is_refused_and_the_state_is_unchanged(tmp_path):

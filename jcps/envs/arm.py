@@ -81,7 +81,7 @@ def joint_targets(w_flat, start=START, goal=GOAL):
 
 # For the host-side callers (``release_state_c``: examples, figures, tests): called
 # eagerly, the DMP's integration dispatched op by op took ~0.1 s a throw on the CPU,
-# twenty times C MuJoCo's own stepping.
+# some 300 times C MuJoCo's own stepping to the release (~0.3 ms).
 _joint_targets_jit = jax.jit(joint_targets)
 
 

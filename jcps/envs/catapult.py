@@ -12,7 +12,7 @@ Reward r = −|s − x_h| − 0.5 v; action a = (θ, v) clipped to [0, π/2] × 
 contexts s ∈ [2, 10].
 
 Inside jit a non-finite action gets the finite penalty ``PENALTY`` (below any
-reachable reward), so that one bad sample cannot poison a vmapped sweep; the eager
+reachable reward), so that one bad sample cannot poison a vmapped sweep; the host-side
 ``shoot`` raises instead.
 
 Example:
@@ -92,8 +92,13 @@ def reward(s, a, velocity_penalty=VELOCITY_PENALTY):
     return jnp.where(finite, r, PENALTY)
 
 
+# Jitted once per batch size: run op by op, one shot took ~16 ms on the CPU (0.1 ms jitted).
+_batched_reward = jax.jit(jax.vmap(reward))
+
+
 def shoot(s, a) -> np.ndarray:
-    """Eager, validated rewards for arrays of contexts [B] or [B, 1] and actions [B, 2]."""
+    """Host-side, validated rewards for arrays of contexts [B] or [B, 1] and actions
+    [B, 2] (NumPy in, NumPy out; ``reward`` jitted and vmapped)."""
     s = np.asarray(s, dtype=float).reshape(-1, 1)
     a = np.asarray(a, dtype=float)
     if a.ndim == 1:
@@ -107,10 +112,6 @@ def shoot(s, a) -> np.ndarray:
     if np.any(bad):
         raise ValueError(f"catapult: context {s[bad, 0][0]} lies outside [{lo}, {hi}]")
     return np.asarray(_batched_reward(jnp.asarray(s), jnp.asarray(a)))
-
-
-# Jitted once per batch size: called eagerly, one shot took ~16 ms on the CPU, op by op.
-_batched_reward = jax.jit(jax.vmap(reward))
 
 
 def best_rewards(
