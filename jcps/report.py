@@ -519,7 +519,7 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
     partly otherwise (a finding that holds at one ridge of two depends on the ridge;
     taking the better of the two would give the claim two chances)."""
     stat, verdict, n = divergence_summary(exp)
-    source = "rastrigin"
+    source, with_study = "rastrigin", False
     if studies is not None and (studies / "rastrigin_ridge" / "manifest.json").exists():
         st = Experiment(studies / "rastrigin_ridge")
         if not st.missing():
@@ -527,6 +527,7 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
             stat += f"; study rastrigin_ridge, {st_stat}"
             n += st_n
             source += ", studies/rastrigin_ridge"
+            with_study = True
             verdict = _both_ridges(verdict, st_verdict)
     return claim(
         "Fig. 2",
@@ -538,7 +539,7 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
         "every C-REPS configuration, at each ridge",
         source,
         verdict,
-        _verdict_diverge.__doc__ + " " + _both_ridges.__doc__,
+        _verdict_diverge.__doc__ + (" " + _both_ridges.__doc__ if with_study else ""),
     )
 
 
