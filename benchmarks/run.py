@@ -181,9 +181,10 @@ def bench_pair(
     drift slower than one pair then moves both of a pair's times. ``ratio`` is the
     median of the pairs' ratios; ``ratio_of_medians``, the quotient of each side's
     median rate, is the statistic of the runs before 027e920 (each side's calls timed
-    apart). Over four runs at 027e920 the two agreed to a few percent, and the
-    pairs' times were not consistently correlated: the noise here is mostly not
-    shared by the two sides, so pairing reduces little of it."""
+    apart). Over the four runs at 027e920 the two differed by 2 % (median of the 20
+    ratios; 9 % at most), and a pair's two times correlated from −0.82 to +0.83
+    (median 0.43): much of the noise here is not shared by the two sides, so pairing
+    removes little of it."""
     ref_call = _reference_call(ref_episodes, update_every, method, env_name)
     call, total, t_compile = _jcps_call(n_runs, n_episodes, update_every, method, env_name)
     ref_t, ours_t = [], []
@@ -203,6 +204,12 @@ def bench_pair(
         "ratio_of_medians": ours["episodes_per_s"] / ref["episodes_per_s"],
         "pair_ratios": ratios,
     }
+
+
+def _pairs_text(row: dict) -> str:
+    """A ``bench_pair`` row's pairs and the quotient of its medians, for the table."""
+    pairs = ", ".join(f"{x:,.0f}" for x in row["pair_ratios"])
+    return f"median of pairs {pairs}; ratio of the medians {row['ratio_of_medians']:,.0f}x"
 
 
 def bench_arm(batches: tuple[int, ...] = (256,)) -> dict:
@@ -410,11 +417,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{ours['seconds']:>8.2f} {ours['episodes_per_s']:>12,.0f} "
             f"{ours['compile_s']:>10.1f}"
         )
-        pairs = ", ".join(f"{x:,.0f}" for x in row["pair_ratios"])
-        print(
-            f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x (median of pairs {pairs}; "
-            f"ratio of the medians {row['ratio_of_medians']:,.0f}x)"
-        )
+        print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x ({_pairs_text(row)})")
     # Active context selection steps the episodes one by one (a lax.scan inside each
     # update); the batched runner evaluates them at once. Same work, same machine.
     selection = {
@@ -441,8 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{method:8} reference {row['reference']['episodes_per_s']:>10,.0f} episodes/s, "
             f"jcps {row['jcps']['episodes_per_s']:>12,.0f}: {row['ratio']:,.0f}x "
-            f"(pairs {', '.join(f'{x:,.0f}' for x in row['pair_ratios'])}; "
-            f"ratio of the medians {row['ratio_of_medians']:,.0f}x)"
+            f"({_pairs_text(row)})"
         )
     rows["catapult"] = catapult
     rows["arm"] = bench_arm((4096, 16384, 65536) if device.platform == "gpu" else (256,))
