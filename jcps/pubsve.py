@@ -56,6 +56,8 @@ from jcps.kernels import full_precision, rbf
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
 UNROLL = 4
 IMPLS = ("auto", "xla", "pallas")
+# What "xla" runs as on the CPU where ``jcps.sor_native`` is on: the same loops, natively.
+_EXECUTED = ("xla", "native", "pallas")
 # Bumped when a change of code alters the solver's results; part of the hash of every
 # sweep configuration that fits PUBSVE. 2: active-set sweeps between the full ones.
 VERSION = 2
@@ -187,7 +189,9 @@ def _fit(
     diag = jnp.where(mask, jnp.diagonal(Q), 1.0)
     lam = jnp.zeros(n, dtype) if lam0 is None else jnp.where(mask, jnp.maximum(lam0, 0.0), 0.0)
     active_size = min(active_size, n)
-    if _resolve(impl) == "pallas":
+    if impl == "auto":
+        impl = _resolve(impl)
+    if impl == "pallas":
         from jcps import sor_pallas
 
         w = jnp.where(mask, omega / diag, 0.0)
@@ -206,6 +210,7 @@ def _fit(
             max_sweeps,
             active_sweeps,
             active_size,
+            native=impl == "native",
         )
     model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
     # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (SPEC §3)
@@ -222,12 +227,17 @@ def _fit(
 
 def _resolve(impl: str) -> str:
     """ "auto" → "pallas" on a GPU, "xla" elsewhere (runs pass theirs explicitly:
-    ``Static.pubsve.impl`` is recorded in every sweep's hash)."""
+    ``Static.pubsve.impl`` is recorded in every sweep's hash); then "xla" → "native"
+    where ``jcps.sor_native`` runs its loops (the same λ, bit for bit)."""
     if impl not in IMPLS:
         raise ValueError(f"pubsve: impl must be one of {IMPLS}, got {impl!r}")
-    if impl != "auto":
-        return impl
-    return default_impl(jax.default_backend())
+    if impl == "auto":
+        impl = default_impl(jax.default_backend())
+    if impl == "xla":
+        from jcps import sor_native
+
+        impl = "native" if sor_native.enabled() else "xla"
+    return impl
 
 
 def default_impl(backend: str) -> str:
@@ -256,21 +266,32 @@ def _sor_xla(
     max_sweeps: int,
     active_sweeps: int = 0,
     active_size: int = 1,
+    native: bool = False,
 ):
     """The SOR sweeps as ``fori_loop``s of coordinate steps: (λ, full sweeps, last change).
 
     With ``active_sweeps`` > 0 every full sweep is preceded by sweeps over the first
     ``active_size`` support vectors, on their own A × A block of Q (gathered once per
-    round; Qλ is recomputed after them)."""
+    round; Qλ is recomputed after them). ``native``: the two kinds of sweep run as
+    ``jcps.sor_native``'s CPU kernel, in the same float operations."""
     dtype = Q.dtype
     n = Q.shape[0]
     A = active_size
 
     def full_sweep(lam, Qlam):
+        if native:
+            from jcps import sor_native
+
+            return sor_native.full_sweep(Q, rs, diag, mask, lam, Qlam, omega)
         step = partial(_step, Q=Q, rs=rs, diag=diag, mask=mask, omega=omega)
         return jax.lax.fori_loop(0, n, step, (lam, Qlam, jnp.zeros((), dtype)), unroll=UNROLL)
 
     def active_sweeps_of(lam, Qlam):
+        if native:
+            from jcps import sor_native
+
+            lam = sor_native.active_sweeps(Q, rs, diag, lam, Qlam, omega, tol_abs, active_sweeps, A)
+            return lam, Q @ lam
         # The first A support vectors by index (n where fewer: gathers fill, scatters drop).
         (idx,) = jnp.nonzero(lam > 0, size=A, fill_value=n)
         valid = idx < n
@@ -392,8 +413,19 @@ def _incremental_fit(
     r = jnp.concatenate([previous.r, r_new])
     mask = jnp.concatenate([keep, mask_new])
     lam0 = jnp.concatenate([jnp.where(keep, previous.lam, 0.0), jnp.zeros_like(r_new)])
-    model, info = fit(
-        s, r, mask, H, gamma, omega, tol, max_sweeps, lam0, impl, active_sweeps, active_size
+    model, info = _fit(
+        s,
+        r,
+        mask,
+        H,
+        gamma,
+        omega,
+        tol,
+        max_sweeps,
+        lam0,
+        impl=impl,
+        active_sweeps=active_sweeps,
+        active_size=active_size,
     )
     # Compact: the C support vectors of largest λ go back into the fixed buffer.
     score = jnp.where(model.lam > 0, model.lam, -1.0)

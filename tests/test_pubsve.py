@@ -1,12 +1,15 @@
 """PUBSVE against SciPy's SLSQP on the primal QP; invariants and degenerate data."""
 
+import functools
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from jcps import pubsve
+from jcps import pubsve, sor_native
 
 fit = jax.jit(pubsve.fit, static_argnames="max_sweeps")
 
@@ -267,7 +270,7 @@ def test_bad_budgets_are_refused_by_name(kw):
         pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, **kw)
 
 
-@pytest.mark.parametrize("impl", ["xla", "pallas"])
+@pytest.mark.parametrize("impl", ["xla", "native", "pallas"])
 def test_budgeted_solve_matches_the_numpy_sweeps(impl):
     """A budget that stops far from convergence (5 full sweeps, 50 active sweeps each),
     float64: the same iterates as the one-coordinate-at-a-time NumPy oracle."""
@@ -281,8 +284,12 @@ def test_budgeted_solve_matches_the_numpy_sweeps(impl):
     lam_ref, _, sweeps_ref = sor_pubsve(
         s, r, 100.0, 3.0, tol=1e-4, max_sweeps=5, lam0=lam0, active_sweeps=50, active_size=4
     )
+    # pubsve.fit's "xla" is the native kernel here: the loops themselves through _fit
+    fit = pubsve.fit if impl == "pallas" else partial(pubsve._fit, impl=impl)
+    if impl == "native":
+        assert sor_native._load() is None
     with jax.enable_x64(True):
-        model, info = pubsve.fit(
+        model, info = fit(
             jnp.asarray(s),
             jnp.asarray(r),
             jnp.ones(n, bool),
@@ -291,9 +298,111 @@ def test_budgeted_solve_matches_the_numpy_sweeps(impl):
             tol=1e-4,
             max_sweeps=5,
             lam0=jnp.asarray(lam0),
-            impl=impl,
             active_sweeps=50,
             active_size=4,
+            **({"impl": impl} if impl == "pallas" else {}),
         )
     assert int(info.sweeps) == sweeps_ref
     np.testing.assert_allclose(np.asarray(model.lam), lam_ref, rtol=0, atol=1e-9)
+
+
+def test_the_native_kernel_builds_and_runs_here():
+    """This machine kind (CI's) has a C++ compiler: "xla" runs as the native kernel."""
+    assert sor_native._load() is None
+    assert pubsve._resolve("xla") == "native" and pubsve._resolve("auto") == "native"
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("budget", [(5, 50, 32), (5, 50, 3), (40, 0, 1), (3, 1, 8)])
+def test_native_kernel_gives_the_xla_loops_lambda_bit_for_bit(dtype, budget):
+    """vmapped problems with masked rows, warm starts and support vectors beyond the
+    active block: λ, sweep counts and the last change are identical, and the
+    incremental fit's compacted buffer too."""
+    max_sweeps, active_sweeps, active_size = budget
+    assert sor_native._load() is None
+    rng = np.random.default_rng(max_sweeps + active_size)
+    B, n = 7, 48
+    with jax.enable_x64(dtype == "float64"):
+        s = jnp.asarray(rng.uniform(size=(B, n, 2)), dtype)
+        r = jnp.asarray(
+            -np.abs(np.sin(5 * s[..., 0] + s[..., 1])) - rng.exponential(size=(B, n)), dtype
+        )
+        mask = jnp.asarray(rng.uniform(size=(B, n)) < 0.85)
+        lam0 = jnp.asarray(
+            np.where(rng.uniform(size=(B, n)) < 0.3, rng.uniform(0, 0.3, (B, n)), 0.0), dtype
+        )
+        out = {}
+        for impl in ("xla", "native"):
+
+            def fit(s, r, m, l, impl=impl):
+                return pubsve._fit(
+                    s,
+                    r,
+                    m,
+                    100.0,
+                    4.0,
+                    1.3,
+                    1e-5,
+                    max_sweeps,
+                    l,
+                    impl=impl,
+                    active_sweeps=active_sweeps,
+                    active_size=active_size,
+                )
+
+            model, info = jax.jit(jax.vmap(fit))(s, r, mask, lam0)
+            previous = pubsve.PubsveModel(
+                s[:, :16], r[:, :16], lam0[:, :16], mask[:, :16], *[jnp.zeros(B, dtype)] * 3
+            )
+            inc, _ = jax.vmap(
+                lambda p, s, r, m, impl=impl: pubsve._incremental_fit(
+                    p,
+                    s,
+                    r,
+                    m,
+                    100.0,
+                    4.0,
+                    1.3,
+                    1e-5,
+                    max_sweeps,
+                    impl=impl,
+                    active_sweeps=active_sweeps,
+                    active_size=active_size,
+                )
+            )(previous, s[:, 16:], r[:, 16:], mask[:, 16:])
+            out[impl] = [model.lam, info.sweeps, info.max_change, inc.lam, inc.s]
+        assert model.lam.dtype == dtype and int(jnp.max(info.sweeps)) > 1
+        for a, b in zip(out["xla"], out["native"], strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_native_kernel_off_by_choice_or_failure(monkeypatch, tmp_path):
+    """JCPS_NATIVE=0 keeps the XLA loop quietly; a failed build warns and keeps it."""
+    monkeypatch.setattr(sor_native, "_load", functools.cache(sor_native._load.__wrapped__))
+    monkeypatch.setenv("JCPS_NATIVE", "0")
+    assert pubsve._resolve("xla") == "xla"
+    sor_native._load.cache_clear()
+    monkeypatch.delenv("JCPS_NATIVE")
+    monkeypatch.setenv("JCPS_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CXX", "no-such-compiler-here")
+    monkeypatch.setattr(
+        sor_native, "_warn_once", functools.cache(sor_native._warn_once.__wrapped__)
+    )
+    with pytest.warns(RuntimeWarning, match="no-such-compiler-here.*XLA loop runs instead"):
+        assert pubsve._resolve("xla") == "xla"
+    assert not list(tmp_path.iterdir())
+
+
+def test_native_kernel_refuses_bad_blocks_by_name():
+    Q = jnp.eye(4)[None]
+    v = jnp.ones((1, 4))
+    with pytest.raises(Exception, match="active_size"):
+        jax.block_until_ready(sor_native.active_sweeps(Q, v, v, v, v, 1.0, 1e-6, 3, 2000))
+    with pytest.raises(TypeError, match="float32 or float64"):
+        sor_native.full_sweep(
+            Q.astype(jnp.float16),
+            *[v.astype(jnp.float16)] * 2,
+            v > 0,
+            *[v.astype(jnp.float16)] * 2,
+            1.0,
+        )

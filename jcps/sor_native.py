@@ -1,0 +1,207 @@
+"""PUBSVE's SOR coordinate loops as a native CPU kernel, for the same λ faster.
+
+On the CPU, ``jcps.pubsve``'s XLA loop spends a few XLA operations on every
+coordinate step (thousands a fit, each a few microseconds of dispatch), and each full
+sweep streams the whole batch's Q through memory once per step's row. ``native/sor.cc``
+runs the same loops in C++ as two XLA FFI handlers, one problem of the batch after the
+other (on XLA's intra-op threads), in the same float operations: a full sweep, and the
+active-set sweeps with their gather and scatter. Everything else (Q, Qλ = Q @ λ, the
+rounds' stopping rule) stays in XLA. So λ, the sweep counts and every array that
+depends on them are bit for bit those of the XLA loop (``tests/test_pubsve.py``), and
+configuration hashes and stored results do not change.
+
+The kernel is compiled on first use with the system's C++ compiler (``$CXX``, else
+``c++``; C++17) into ``$JCPS_CACHE_DIR`` (else ``$XDG_CACHE_HOME/jcps``, else
+``~/.cache/jcps``), under a key of its source, the flags, jaxlib's version and the
+processor, and is then checked once against the XLA loop on a small batch of
+problems for identical results. ``JCPS_NATIVE=0`` turns it off. Where it cannot be
+built or the check fails, one warning says why and PUBSVE keeps the XLA loop: the
+same results, slower.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+SOURCE = Path(__file__).with_name("native") / "sor.cc"
+# -ffp-contract=off: the source's own fused multiply-adds, and no others (see sor.cc).
+FLAGS = ("-O3", "-std=c++17", "-fPIC", "-shared", "-march=native", "-ffp-contract=off", "-w")
+TARGETS = ("jcps_sor_full_sweep", "jcps_sor_active_sweeps")
+SUFFIX = {np.dtype(np.float32): "f32", np.dtype(np.float64): "f64"}
+
+
+def cache_dir() -> Path:
+    if os.environ.get("JCPS_CACHE_DIR"):
+        return Path(os.environ["JCPS_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "jcps"
+
+
+def _processor() -> str:
+    """The processor's model and instruction-set flags (``-march=native`` depends on them)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor()
+    keep = [ln for ln in lines if ln.split(":")[0].strip() in ("model name", "flags", "Features")]
+    return "\n".join(sorted(set(keep)))
+
+
+def _compiler() -> str | None:
+    return shutil.which(os.environ.get("CXX", "c++"))
+
+
+def _key(cxx: str) -> str:
+    import jaxlib
+
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    parts = (SOURCE.read_bytes().decode(), " ".join(FLAGS), jaxlib.__version__, version)
+    parts += (platform.machine(), _processor())
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+
+
+def _build() -> Path:
+    """The shared library, compiled here unless a build with the same key exists."""
+    cxx = _compiler()
+    if cxx is None:
+        raise RuntimeError(f"no C++ compiler ({os.environ.get('CXX', 'c++')!r} is not on PATH)")
+    lib = cache_dir() / f"sor-{_key(cxx)}" / "libjcps_sor.so"
+    if lib.exists():
+        return lib
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=lib.parent, suffix=".so", delete=False) as tmp:
+        part = Path(tmp.name)
+    cmd = [cxx, *FLAGS, "-I", jax.ffi.include_dir(), str(SOURCE), "-o", str(part)]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        part.unlink(missing_ok=True)
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
+    os.replace(part, lib)  # atomic: a concurrent build of the same key writes the same file
+    return lib
+
+
+def _check() -> str | None:
+    """Why the kernel's λ differ from the XLA loop's on a small batch, or None."""
+    from jcps import pubsve
+
+    key = jax.random.key(7)
+    n, batch = 40, 6
+    for dtype in (jnp.float32,) + ((jnp.float64,) if jax.config.jax_enable_x64 else ()):
+        ks = jax.random.split(key, 3)
+        s = jax.random.uniform(ks[0], (batch, n, 1), dtype)
+        r = -jnp.sin(7 * s[..., 0]) + 0.1 * jax.random.normal(ks[1], (batch, n), dtype)
+        mask = jax.random.uniform(ks[2], (batch, n)) < 0.9
+        out = {}
+        for impl in ("xla", "native"):
+            fit = jax.vmap(
+                lambda s, r, m, impl=impl: pubsve._fit(
+                    s, r, m, 100.0, 10.0, 1.0, 1e-6, 5, impl=impl, active_sweeps=20, active_size=8
+                )
+            )
+            model, info = fit(s, r, mask)
+            out[impl] = (np.asarray(model.lam), np.asarray(info.sweeps))
+        for a, b, what in zip(out["xla"], out["native"], ("λ", "sweep counts"), strict=True):
+            if not np.array_equal(a, b):
+                return f"its {what} differ from the XLA loop's ({np.dtype(dtype).name})"
+    return None
+
+
+@functools.cache
+def _load() -> str | None:
+    """Build, load and register the kernel and check it once; None, or why not."""
+    if os.environ.get("JCPS_NATIVE", "1") == "0":
+        return "JCPS_NATIVE=0"
+    try:
+        lib_path = _build()
+        lib = ctypes.cdll.LoadLibrary(str(lib_path))
+        for target in TARGETS:
+            for suffix in SUFFIX.values():
+                name = f"{target}_{suffix}"
+                jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), "cpu")
+    except (OSError, RuntimeError, AttributeError) as err:
+        return f"it could not be built or loaded: {err}"
+    checked = lib_path.with_suffix(f".checked-{jax.__version__}")
+    if not checked.exists():
+        why = _check()
+        if why:
+            return why
+        checked.touch()
+    return None
+
+
+def enabled() -> bool:
+    """Whether PUBSVE's XLA loop runs as this kernel here: on the CPU backend, once it
+    is built, loaded and checked (a warning says why not, once)."""
+    if jax.default_backend() != "cpu":
+        return False
+    why = _load()
+    if why is not None and why != "JCPS_NATIVE=0":
+        _warn_once(why)
+    return why is None
+
+
+@functools.cache
+def _warn_once(why: str) -> None:
+    warnings.warn(
+        f"jcps: PUBSVE's native CPU kernel is off ({why}); the XLA loop runs instead, with "
+        "the same results, slower. Set JCPS_NATIVE=0 to choose that without this warning.",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+
+
+def _name(target: str, dtype) -> str:
+    try:
+        return f"{target}_{SUFFIX[np.dtype(dtype)]}"
+    except KeyError:
+        raise TypeError(f"sor_native: float32 or float64 only, got {np.dtype(dtype)}") from None
+
+
+def full_sweep(Q, rs, diag, mask, lam, Qlam, omega):
+    """One sweep over all coordinates: (λ, Qλ, the largest |Δλ_i|)."""
+    dt = lam.dtype
+    out = (
+        jax.ShapeDtypeStruct(lam.shape, dt),
+        jax.ShapeDtypeStruct(Qlam.shape, dt),
+        jax.ShapeDtypeStruct(lam.shape[:-1], dt),
+    )
+    call = jax.ffi.ffi_call(_name(TARGETS[0], dt), out, vmap_method="broadcast_all")
+    return call(Q, rs, diag, mask, lam, Qlam, jnp.asarray(omega, dt))
+
+
+def active_sweeps(Q, rs, diag, lam, Qlam, omega, tol_abs, max_sweeps: int, active_size: int):
+    """The active-set sweeps over the first ``active_size`` support vectors: λ."""
+    dt = lam.dtype
+    call = jax.ffi.ffi_call(
+        _name(TARGETS[1], dt), jax.ShapeDtypeStruct(lam.shape, dt), vmap_method="broadcast_all"
+    )
+    return call(
+        Q,
+        rs,
+        diag,
+        lam,
+        Qlam,
+        jnp.asarray(omega, dt),
+        jnp.asarray(tol_abs, dt),
+        max_sweeps=np.int64(max_sweeps),
+        active_size=np.int64(active_size),
+    )
+
+
+if __name__ == "__main__":  # python -m jcps.sor_native: build, check and say so
+    why = _load()
+    print("native SOR kernel:", "on" if why is None else f"off ({why})")
+    sys.exit(0 if why is None else 1)
