@@ -97,7 +97,7 @@ def provenance() -> dict:
     """What a benchmark's numbers come from, stored with them: the code (commit, and
     whether files outside ``results/`` differed from it), the host and its processor,
     the packages and the solvers' versions."""
-    from jcps import creps, svr, sweep
+    from jcps import creps, sor_native, svr, sweep
 
     return {
         "git": sweep.git_provenance(),
@@ -105,6 +105,8 @@ def provenance() -> dict:
         "cpu": sweep.host_cpu(),  # the host name is the same "vm" on every machine here
         "versions": sweep.package_versions(),
         "solvers": {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION},
+        # whether PUBSVE's "xla" loop ran as jcps.sor_native's kernel (the same λ)
+        "pubsve_native": sor_native.enabled(),
     }
 
 

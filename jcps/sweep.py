@@ -392,12 +392,16 @@ def _inputs(exp: config.Experiment, lay: _Layout, sharding) -> list:
 def _new_manifest(exp, env, devices, sw: dict) -> dict:
     import jax
 
+    from jcps import sor_native
+
     git = git_provenance()
     return {
         "config": exp.resolved(),
         "git_commit": _git_commit(git),
         "git": git,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        # PUBSVE's "xla" loop as jcps.sor_native's kernel (provenance: the same arrays)
+        "pubsve_native": sor_native.enabled(),
         "versions": package_versions(),
         "device": {
             "platform": devices[0].platform,
