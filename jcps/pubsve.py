@@ -122,8 +122,9 @@ def fit(
             support vectors only (static; 0: plain SOR).
         active_size: how many support vectors (the first by index) those sweeps
             cover (static); the others move in the full sweeps only.
-        impl: "xla" (a ``fori_loop`` of coordinate steps), "pallas" (the whole solve
-            in one kernel, ``jcps.sor_pallas``; interpreted off a GPU) or "auto":
+        impl: "xla" (a ``fori_loop`` of coordinate steps; on the CPU its sweeps run
+            as ``jcps.sor_native``'s kernel, bit for bit the same), "pallas" (the whole
+            solve in one kernel, ``jcps.sor_pallas``; interpreted off a GPU) or "auto":
             "pallas" on a GPU, "xla" elsewhere. The two agree to rounding.
 
     ``impl`` is resolved on every call; the jitted
