@@ -56,8 +56,6 @@ from jcps.kernels import full_precision, rbf
 # not arithmetic, bounds it; unrolling amortises it (measured in docs/decisions.md).
 UNROLL = 4
 IMPLS = ("auto", "xla", "pallas")
-# What "xla" runs as on the CPU where ``jcps.sor_native`` is on: the same loops, natively.
-_EXECUTED = ("xla", "native", "pallas")
 # Bumped when a change of code alters the solver's results; part of the hash of every
 # sweep configuration that fits PUBSVE. 2: active-set sweeps between the full ones.
 VERSION = 2
@@ -278,6 +276,7 @@ def _sor_xla(
     dtype = Q.dtype
     n = Q.shape[0]
     A = active_size
+    native = native and dtype in (jnp.float32, jnp.float64)  # the kernel's two types
 
     def full_sweep(lam, Qlam):
         if native:

@@ -6,15 +6,20 @@ sweep streams the whole batch's Q through memory once per step's row. ``native/s
 runs the same loops in C++ as two XLA FFI handlers, one problem of the batch after the
 other (on XLA's intra-op threads), in the same float operations: a full sweep, and the
 active-set sweeps with their gather and scatter. Everything else (Q, Qλ = Q @ λ, the
-rounds' stopping rule) stays in XLA. So λ, the sweep counts and every array that
-depends on them are bit for bit those of the XLA loop (``tests/test_pubsve.py``), and
-configuration hashes and stored results do not change.
+rounds' stopping rule) stays in XLA. So for batched problems (each with its own Q, as
+the runner fits them) λ, the sweep counts and every array that depends on them are
+bit for bit those of the XLA loop (``tests/test_pubsve.py``), and configuration hashes
+and stored results do not change. (The XLA loop is not the same bit for bit across
+vmap layouts itself: with one Q shared by a batch of rewards it differs from the same
+Q broadcast, by rounding; the kernel matches the broadcast case.) Dtypes other than
+float32 and float64 keep the XLA loop.
 
 The kernel is compiled on first use with the system's C++ compiler (``$CXX``, else
 ``c++``; C++17) into ``$JCPS_CACHE_DIR`` (else ``$XDG_CACHE_HOME/jcps``, else
 ``~/.cache/jcps``), under a key of its source, the flags, jaxlib's version and the
 processor, and is then checked once against the XLA loop on a small batch of
-problems for identical results. ``JCPS_NATIVE=0`` turns it off. Where it cannot be
+problems for identical results, in float32 and float64 (once per jax version and
+``XLA_FLAGS``). ``JCPS_NATIVE=0`` turns it off. Where it cannot be
 built or the check fails, one warning says why and PUBSVE keeps the XLA loop: the
 same results, slower.
 """
@@ -26,10 +31,12 @@ import functools
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import warnings
 from pathlib import Path
 
@@ -60,14 +67,18 @@ def _processor() -> str:
     return "\n".join(sorted(set(keep)))
 
 
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CXX", "c++"))
+def _compiler() -> list[str] | None:
+    """``$CXX`` (which may carry arguments, e.g. "ccache g++"), else ``c++``; None where
+    it is not on PATH."""
+    cmd = shlex.split(os.environ.get("CXX", "c++"))
+    found = shutil.which(cmd[0]) if cmd else None
+    return [found, *cmd[1:]] if found else None
 
 
-def _key(cxx: str) -> str:
+def _key(cxx: list[str]) -> str:
     import jaxlib
 
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    version = subprocess.run([*cxx, "--version"], capture_output=True, text=True).stdout
     parts = (SOURCE.read_bytes().decode(), " ".join(FLAGS), jaxlib.__version__, version)
     parts += (platform.machine(), _processor())
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
@@ -77,19 +88,23 @@ def _build() -> Path:
     """The shared library, compiled here unless a build with the same key exists."""
     cxx = _compiler()
     if cxx is None:
-        raise RuntimeError(f"no C++ compiler ({os.environ.get('CXX', 'c++')!r} is not on PATH)")
+        raise RuntimeError(f"no C++ compiler: {os.environ.get('CXX', 'c++')!r} is not on PATH")
     lib = cache_dir() / f"sor-{_key(cxx)}" / "libjcps_sor.so"
     if lib.exists():
         return lib
     lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(dir=lib.parent, suffix=".so", delete=False) as tmp:
         part = Path(tmp.name)
-    cmd = [cxx, *FLAGS, "-I", jax.ffi.include_dir(), str(SOURCE), "-o", str(part)]
-    done = subprocess.run(cmd, capture_output=True, text=True)
-    if done.returncode != 0:
+    cmd = [*cxx, *FLAGS, "-I", jax.ffi.include_dir(), str(SOURCE), "-o", str(part)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
+        os.replace(part, lib)  # atomic: a concurrent build of the same key writes the same file
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"{' '.join(cmd)} took more than 300 s") from None
+    finally:
         part.unlink(missing_ok=True)
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
-    os.replace(part, lib)  # atomic: a concurrent build of the same key writes the same file
     return lib
 
 
@@ -99,24 +114,35 @@ def _check() -> str | None:
 
     key = jax.random.key(7)
     n, batch = 40, 6
-    for dtype in (jnp.float32,) + ((jnp.float64,) if jax.config.jax_enable_x64 else ()):
-        ks = jax.random.split(key, 3)
-        s = jax.random.uniform(ks[0], (batch, n, 1), dtype)
-        r = -jnp.sin(7 * s[..., 0]) + 0.1 * jax.random.normal(ks[1], (batch, n), dtype)
-        mask = jax.random.uniform(ks[2], (batch, n)) < 0.9
-        out = {}
-        for impl in ("xla", "native"):
-            fit = jax.vmap(
-                lambda s, r, m, impl=impl: pubsve._fit(
-                    s, r, m, 100.0, 10.0, 1.0, 1e-6, 5, impl=impl, active_sweeps=20, active_size=8
-                )
-            )
-            model, info = fit(s, r, mask)
-            out[impl] = (np.asarray(model.lam), np.asarray(info.sweeps))
-        for a, b, what in zip(out["xla"], out["native"], ("λ", "sweep counts"), strict=True):
-            if not np.array_equal(a, b):
-                return f"its {what} differ from the XLA loop's ({np.dtype(dtype).name})"
+    for dtype in (jnp.float32, jnp.float64):
+        with jax.enable_x64(dtype == jnp.float64):
+            why = _check_dtype(pubsve, key, n, batch, dtype)
+        if why:
+            return why
     return None
+
+
+def _check_dtype(pubsve, key, n: int, batch: int, dtype) -> str | None:
+    ks = jax.random.split(key, 3)
+    s = jax.random.uniform(ks[0], (batch, n, 1), dtype)
+    r = -jnp.sin(7 * s[..., 0]) + 0.1 * jax.random.normal(ks[1], (batch, n), dtype)
+    mask = jax.random.uniform(ks[2], (batch, n)) < 0.9
+    out = {}
+    for impl in ("xla", "native"):
+        fit = jax.vmap(
+            lambda s, r, m, impl=impl: pubsve._fit(
+                s, r, m, 100.0, 10.0, 1.0, 1e-6, 5, impl=impl, active_sweeps=20, active_size=8
+            )
+        )
+        model, info = fit(s, r, mask)
+        out[impl] = (np.asarray(model.lam), np.asarray(info.sweeps))
+    for a, b, what in zip(out["xla"], out["native"], ("λ", "sweep counts"), strict=True):
+        if not np.array_equal(a, b):
+            return f"its {what} differ from the XLA loop's ({np.dtype(dtype).name})"
+    return None
+
+
+_REGISTERED: list = []  # the library whose handlers XLA holds (loaded once a process)
 
 
 @functools.cache
@@ -126,20 +152,46 @@ def _load() -> str | None:
         return "JCPS_NATIVE=0"
     try:
         lib_path = _build()
-        lib = ctypes.cdll.LoadLibrary(str(lib_path))
-        for target in TARGETS:
-            for suffix in SUFFIX.values():
-                name = f"{target}_{suffix}"
-                jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), "cpu")
+        if not _REGISTERED:  # XLA keeps one handler per name for the process
+            lib = ctypes.cdll.LoadLibrary(str(lib_path))
+            for target in TARGETS:
+                for suffix in SUFFIX.values():
+                    name = f"{target}_{suffix}"
+                    capsule = jax.ffi.pycapsule(getattr(lib, name))
+                    jax.ffi.register_ffi_target(name, capsule, "cpu")
+            _REGISTERED.append(lib)
     except (OSError, RuntimeError, AttributeError) as err:
         return f"it could not be built or loaded: {err}"
-    checked = lib_path.with_suffix(f".checked-{jax.__version__}")
+    # XLA_FLAGS can change what XLA's loop does (whether it fuses the multiply-add)
+    flags = hashlib.sha256(os.environ.get("XLA_FLAGS", "").encode()).hexdigest()[:8]
+    checked = lib_path.with_suffix(f".checked-{jax.__version__}-{flags}")
     if not checked.exists():
-        why = _check()
+        why = _check_outside_traces()
         if why:
             return why
-        checked.touch()
+        try:
+            checked.touch()
+        except OSError:  # a read-only cache: checked again by the next process
+            pass
     return None
+
+
+def _check_outside_traces() -> str | None:
+    """``_check`` on a thread of its own: the first use is often inside a jit trace,
+    whose (thread-local) tracing would stage the check's computations instead of
+    running them."""
+    result: list[str | None] = []
+
+    def target():
+        try:
+            result.append(_check())
+        except Exception as err:  # a failing check turns the kernel off, never a run
+            result.append(f"its check failed: {type(err).__name__}: {err}")
+
+    thread = threading.Thread(target=target, name="jcps-sor-native-check")
+    thread.start()
+    thread.join()
+    return result[0] if result else "its check did not finish"
 
 
 def enabled() -> bool:

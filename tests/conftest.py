@@ -14,3 +14,11 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 from jcps import render  # noqa: E402
 
 render.default_gl_backend()
+
+# PUBSVE's native CPU kernel needs a C++ compiler (CI's machines have one). Without
+# one, the XLA loop, chosen quietly: its warning would fail every test that fits V̂
+# (pytest turns warnings into errors); tests/test_pubsve.py skips the kernel's tests.
+from jcps import sor_native  # noqa: E402
+
+if sor_native._compiler() is None:
+    os.environ["JCPS_NATIVE"] = "0"

@@ -11,6 +11,8 @@ from scipy.optimize import minimize
 
 from jcps import pubsve, sor_native
 
+needs_compiler = pytest.mark.skipif(sor_native._compiler() is None, reason="no C++ compiler")
+
 fit = jax.jit(pubsve.fit, static_argnames="max_sweeps")
 
 
@@ -270,7 +272,7 @@ def test_bad_budgets_are_refused_by_name(kw):
         pubsve.fit(jnp.zeros((3, 1)), jnp.zeros(3), jnp.ones(3, bool), 1.0, 1.0, **kw)
 
 
-@pytest.mark.parametrize("impl", ["xla", "native", "pallas"])
+@pytest.mark.parametrize("impl", ["xla", pytest.param("native", marks=needs_compiler), "pallas"])
 def test_budgeted_solve_matches_the_numpy_sweeps(impl):
     """A budget that stops far from convergence (5 full sweeps, 50 active sweeps each),
     float64: the same iterates as the one-coordinate-at-a-time NumPy oracle."""
@@ -306,12 +308,14 @@ def test_budgeted_solve_matches_the_numpy_sweeps(impl):
     np.testing.assert_allclose(np.asarray(model.lam), lam_ref, rtol=0, atol=1e-9)
 
 
+@needs_compiler
 def test_the_native_kernel_builds_and_runs_here():
     """This machine kind (CI's) has a C++ compiler: "xla" runs as the native kernel."""
     assert sor_native._load() is None
     assert pubsve._resolve("xla") == "native" and pubsve._resolve("auto") == "native"
 
 
+@needs_compiler
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 @pytest.mark.parametrize("budget", [(5, 50, 32), (5, 50, 3), (40, 0, 1), (3, 1, 8)])
 def test_native_kernel_gives_the_xla_loops_lambda_bit_for_bit(dtype, budget):
@@ -393,16 +397,48 @@ def test_native_kernel_off_by_choice_or_failure(monkeypatch, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_native_kernel_refuses_bad_blocks_by_name():
+@needs_compiler
+def test_native_kernel_is_built_and_checked_on_first_use_inside_a_trace(monkeypatch, tmp_path):
+    """A fresh cache, first needed while a jit traces (the usual case): built, checked
+    (outside the trace) and on."""
+    monkeypatch.setattr(sor_native, "_load", functools.cache(sor_native._load.__wrapped__))
+    monkeypatch.setenv("JCPS_CACHE_DIR", str(tmp_path))
+    seen = []
+    jax.jit(lambda x: seen.append(pubsve._resolve("xla")) or x + 1)(1.0)
+    assert seen == ["native"]
+    (build,) = tmp_path.iterdir()
+    names = sorted(p.name for p in build.iterdir())
+    assert len(names) == 2 and names[1] == "libjcps_sor.so"
+    assert names[0].startswith(f"libjcps_sor.checked-{jax.__version__}-")
+
+
+@needs_compiler
+def test_native_kernel_refuses_mismatched_operands_by_name():
     Q = jnp.eye(4)[None]
     v = jnp.ones((1, 4))
-    with pytest.raises(Exception, match="active_size"):
-        jax.block_until_ready(sor_native.active_sweeps(Q, v, v, v, v, 1.0, 1e-6, 3, 2000))
+    with pytest.raises(
+        Exception, match=r"sor_full_sweep: rs must hold batch x n elements \(batch 3 from omega"
+    ):
+        jax.block_until_ready(sor_native.full_sweep(Q, v, v, v > 0, v, v, jnp.ones(3)))
+    with pytest.raises(Exception, match="sor_active_sweeps: Q must hold batch x n x n"):
+        jax.block_until_ready(sor_native.active_sweeps(Q[:, :2], v, v, v, v, 1.0, 1e-6, 3, 2))
     with pytest.raises(TypeError, match="float32 or float64"):
-        sor_native.full_sweep(
-            Q.astype(jnp.float16),
-            *[v.astype(jnp.float16)] * 2,
-            v > 0,
-            *[v.astype(jnp.float16)] * 2,
-            1.0,
-        )
+        h = v.astype(jnp.float16)
+        sor_native.full_sweep(Q.astype(jnp.float16), h, h, h > 0, h, h, 1.0)
+
+
+@needs_compiler
+def test_native_kernel_takes_large_active_blocks_and_leaves_other_dtypes_to_xla():
+    """An active block beyond the old 1024 cap, and float16 (the XLA loop's), run."""
+    n = 1100
+    s = jnp.linspace(0, 1, n, dtype=jnp.float32)[:, None]
+    r = jnp.sin(3 * s[:, 0])
+    lam0 = jnp.full(n, 1e-3, jnp.float32)
+    args = (s, r, jnp.ones(n, bool), 100.0, 1.0, 1.0, 1e-4, 1, lam0)
+    kw = dict(active_sweeps=1, active_size=1100)
+    a, _ = pubsve._fit(*args, impl="xla", **kw)
+    b, _ = pubsve._fit(*args, impl="native", **kw)
+    np.testing.assert_array_equal(np.asarray(a.lam), np.asarray(b.lam))
+    half = [x.astype(jnp.float16) if getattr(x, "dtype", None) == jnp.float32 else x for x in args]
+    model, _ = pubsve._fit(*half, impl="native", active_sweeps=2, active_size=8)
+    assert model.lam.dtype == jnp.float16

@@ -5,12 +5,13 @@
 // and the active-set sweeps over a gathered block of support vectors. Everything
 // else (the gathers, Qλ = Q @ λ, the round's stopping rule) stays in XLA.
 // Leading dimensions are a batch (vmap, "broadcast_all"): each batch element is one
-// independent problem, solved in turn.
+// independent problem; they are shared out over the calling thread and XLA's
+// intra-op pool.
 //
 // One coordinate step on λ_i (ω the relaxation, d = diag Q, m the mask):
 //     new = max(0, λ_i − ω ((Qλ)_i − r_i) / d_i),  new = m_i ? new : 0,
 //     δ = new − λ_i,  λ_i = new,  Qλ += δ Q_i,  change = max(change, |δ|).
-// max() propagates NaN, as XLA's does. Qλ += δ Q_i is one fused multiply-add per
+// max() is XLA's: a NaN operand is returned as it is, max(+0, −0) is +0. Qλ += δ Q_i is one fused multiply-add per
 // element, as XLA's CPU backend emits it (it contracts the product and the sum); the
 // rest is rounded operation by operation (compiled with -ffp-contract=off).
 
@@ -23,6 +24,9 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <optional>
+#include <string>
+#include <utility>
 #include <vector>
 
 #if defined(__SSE__)
@@ -35,11 +39,11 @@ namespace ffi = xla::ffi;
 
 namespace {
 
-constexpr int64_t kMaxActive = 1024;
-
 template <typename T>
-inline T nan_max(T a, T b) {  // XLA's maximum: NaN if either is NaN
-  if (std::isnan(a) || std::isnan(b)) return std::numeric_limits<T>::quiet_NaN();
+inline T xla_max(T a, T b) {  // XLA's maximum: NaN operands pass through; +0 over −0
+  if (std::isnan(a)) return a;
+  if (std::isnan(b)) return b;
+  if (a == b) return std::signbit(a) ? b : a;
   return a > b ? a : b;
 }
 
@@ -47,19 +51,15 @@ template <typename T>
 inline void step(int64_t i, int64_t n, const T* __restrict Q, const T* __restrict rs,
                  const T* __restrict diag, const bool* __restrict mask, T omega, T* __restrict lam,
                  T* __restrict Qlam, T* __restrict change) {
-  T nv = nan_max(T(0), lam[i] - omega * (Qlam[i] - rs[i]) / diag[i]);
+  T nv = xla_max(T(0), lam[i] - omega * (Qlam[i] - rs[i]) / diag[i]);
   if (!mask[i]) nv = T(0);
   const T delta = nv - lam[i];
   lam[i] = nv;
   const T* row = Q + i * n;
   for (int64_t j = 0; j < n; ++j) Qlam[j] = std::fma(delta, row[j], Qlam[j]);
-  *change = nan_max(*change, std::fabs(delta));
+  *change = xla_max(*change, std::fabs(delta));
 }
 
-// Runs body(b) for b in [0, batch): on the calling thread and on XLA's intra-op pool.
-// The caller takes items as well and waits only for items that a pool task took, so
-// the call finishes even where no pool thread is free; a task that starts late finds
-// no item left and touches nothing but the shared counters it owns a reference to.
 // XLA's CPU runtime flushes subnormal floats to zero (FTZ and DAZ); so do these
 // loops, for the same results (and because subnormal arithmetic is ~100x slower).
 class FlushDenormals {
@@ -73,6 +73,10 @@ class FlushDenormals {
 #endif
 };
 
+// Runs body(b) for b in [0, batch): on the calling thread and on XLA's intra-op pool.
+// The caller takes items as well and waits only for items that a pool task took, so
+// the call finishes even where no pool thread is free; a task that starts late finds
+// no item left and touches nothing but the shared counters it owns a reference to.
 template <typename F>
 void ParallelFor(ffi::ThreadPool& pool, int64_t batch, F body) {
   struct Shared {
@@ -98,9 +102,27 @@ void ParallelFor(ffi::ThreadPool& pool, int64_t batch, F body) {
   shared->cv.wait(lock, [&] { return shared->done.load() == batch; });
 }
 
-int64_t BatchOf(ffi::AnyBuffer::Dimensions dims, size_t count) {
-  const int64_t n = dims.back();
-  return n > 0 ? static_cast<int64_t>(count) / n : 0;
+// The batch (from the per-problem scalar ω) and n, or an error naming the operand
+// whose size is not batch × n (vectors) or batch × n × n (Q).
+template <typename Vec, typename Mat>
+std::optional<ffi::Error> Shapes(const char* name, const Mat& Q, const Vec& rs, int64_t batch,
+                                 std::initializer_list<std::pair<const char*, size_t>> vectors,
+                                 std::initializer_list<std::pair<const char*, size_t>> scalars,
+                                 int64_t* n) {
+  auto fail = [&](const char* what, const char* want) {
+    return ffi::Error::InvalidArgument(std::string(name) + ": " + what + " must hold " + want +
+                                       " (batch " + std::to_string(batch) +
+                                       " from omega's size, n " + std::to_string(*n) + ")");
+  };
+  if (rs.dimensions().size() == 0) return fail("rs", "one vector of n per problem (rank >= 1)");
+  *n = rs.dimensions().back();
+  for (auto [what, count] : vectors)
+    if (count != static_cast<size_t>(batch * *n)) return fail(what, "batch x n elements");
+  for (auto [what, count] : scalars)
+    if (count != static_cast<size_t>(batch)) return fail(what, "one value per problem");
+  if (Q.element_count() != static_cast<size_t>(batch * *n * *n))
+    return fail("Q", "batch x n x n elements");
+  return std::nullopt;
 }
 
 // Full sweep: (Q, rs, diag, mask, lam, Qlam, omega) -> (lam, Qlam, change).
@@ -110,10 +132,14 @@ ffi::Error FullSweep(ffi::ThreadPool pool, ffi::Buffer<D> Q, ffi::Buffer<D> rs,
                      ffi::Buffer<D> Qlam0, ffi::Buffer<D> omega, ffi::ResultBuffer<D> lam,
                      ffi::ResultBuffer<D> Qlam, ffi::ResultBuffer<D> change) {
   using T = ffi::NativeType<D>;
-  if (rs.dimensions().size() == 0)
-    return ffi::Error::InvalidArgument("sor_full_sweep: rs must have rank >= 1");
-  const int64_t n = rs.dimensions().back();
-  const int64_t batch = BatchOf(rs.dimensions(), rs.element_count());
+  const int64_t batch = omega.element_count();
+  int64_t n = 0;
+  if (auto err = Shapes("sor_full_sweep", Q, rs, batch,
+                        {{"rs", rs.element_count()}, {"diag", diag.element_count()},
+                         {"mask", mask.element_count()}, {"lam", lam0.element_count()},
+                         {"Qlam", Qlam0.element_count()}},
+                        {{"omega", omega.element_count()}}, &n))
+    return *err;
   ParallelFor(pool, batch, [&](int64_t b) {
     T* lb = lam->typed_data() + b * n;
     T* qb = Qlam->typed_data() + b * n;
@@ -140,12 +166,15 @@ ffi::Error ActiveSweeps(ffi::ThreadPool pool, ffi::Buffer<D> Q, ffi::Buffer<D> r
                         ffi::Buffer<D> omega, ffi::Buffer<D> tol_abs, int64_t max_sweeps,
                         int64_t active_size, ffi::ResultBuffer<D> lam) {
   using T = ffi::NativeType<D>;
-  if (rs.dimensions().size() == 0)
-    return ffi::Error::InvalidArgument("sor_active_sweeps: rs must have rank >= 1");
-  if (active_size < 1 || active_size > kMaxActive)
-    return ffi::Error::InvalidArgument("sor_active_sweeps: active_size must be in [1, 1024]");
-  const int64_t n = rs.dimensions().back();
-  const int64_t batch = BatchOf(rs.dimensions(), rs.element_count());
+  const int64_t batch = omega.element_count();
+  int64_t n = 0;
+  if (auto err = Shapes("sor_active_sweeps", Q, rs, batch,
+                        {{"rs", rs.element_count()}, {"diag", diag.element_count()},
+                         {"lam", lam0.element_count()}, {"Qlam", Qlam.element_count()}},
+                        {{"omega", omega.element_count()}, {"tol_abs", tol_abs.element_count()}},
+                        &n))
+    return *err;
+  if (active_size < 1) return ffi::Error::InvalidArgument("sor_active_sweeps: active_size < 1");
   const int64_t A = std::min(active_size, n);
   ParallelFor(pool, batch, [&](int64_t b) {
     T* lb = lam->typed_data() + b * n;
@@ -154,19 +183,19 @@ ffi::Error ActiveSweeps(ffi::ThreadPool pool, ffi::Buffer<D> Q, ffi::Buffer<D> r
     const T* rb = rs.typed_data() + b * n;
     const T* db = diag.typed_data() + b * n;
     const T* qlb = Qlam.typed_data() + b * n;
-    int64_t idx[kMaxActive];
+    std::vector<int64_t> idx(A);
     int64_t na = 0;
     for (int64_t i = 0; i < n && na < A; ++i)
       if (lb[i] > T(0)) idx[na++] = i;
     std::vector<T> Qa(A * A, T(0)), ra(A, T(0)), da(A, T(1)), la(A, T(0)), qa(A, T(0));
-    std::vector<char> valid(A, 0);
+    std::unique_ptr<bool[]> valid(new bool[A]());
     for (int64_t a = 0; a < na; ++a) {
       for (int64_t c = 0; c < na; ++c) Qa[a * A + c] = Qb[idx[a] * n + idx[c]];
       ra[a] = rb[idx[a]];
       da[a] = db[idx[a]];
       la[a] = lb[idx[a]];
       qa[a] = qlb[idx[a]];
-      valid[a] = 1;
+      valid[a] = true;
     }
     const T w = omega.typed_data()[b];
     const T tol = tol_abs.typed_data()[b];
@@ -174,8 +203,7 @@ ffi::Error ActiveSweeps(ffi::ThreadPool pool, ffi::Buffer<D> Q, ffi::Buffer<D> r
     for (int64_t j = 0; j < max_sweeps && c > tol; ++j) {
       c = T(0);
       for (int64_t i = 0; i < na; ++i)
-        step(i, A, Qa.data(), ra.data(), da.data(), reinterpret_cast<const bool*>(valid.data()),
-             w, la.data(), qa.data(), &c);
+        step(i, A, Qa.data(), ra.data(), da.data(), valid.get(), w, la.data(), qa.data(), &c);
     }
     for (int64_t a = 0; a < na; ++a) lb[idx[a]] = la[a];
   });
