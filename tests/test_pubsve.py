@@ -336,43 +336,16 @@ def test_native_kernel_gives_the_xla_loops_lambda_bit_for_bit(dtype, budget):
             np.where(rng.uniform(size=(B, n)) < 0.3, rng.uniform(0, 0.3, (B, n)), 0.0), dtype
         )
         out = {}
+        solver = (100.0, 4.0, 1.3, 1e-5, max_sweeps)  # H, γ, ω, tol, full sweeps
         for impl in ("xla", "native"):
-
-            def fit(s, r, m, l, impl=impl):
-                return pubsve._fit(
-                    s,
-                    r,
-                    m,
-                    100.0,
-                    4.0,
-                    1.3,
-                    1e-5,
-                    max_sweeps,
-                    l,
-                    impl=impl,
-                    active_sweeps=active_sweeps,
-                    active_size=active_size,
-                )
-
-            model, info = jax.jit(jax.vmap(fit))(s, r, mask, lam0)
+            kw = dict(impl=impl, active_sweeps=active_sweeps, active_size=active_size)
+            fit = jax.vmap(lambda s, r, m, l, kw=kw: pubsve._fit(s, r, m, *solver, l, **kw))
+            model, info = jax.jit(fit)(s, r, mask, lam0)
             previous = pubsve.PubsveModel(
                 s[:, :16], r[:, :16], lam0[:, :16], mask[:, :16], *[jnp.zeros(B, dtype)] * 3
             )
             inc, _ = jax.vmap(
-                lambda p, s, r, m, impl=impl: pubsve._incremental_fit(
-                    p,
-                    s,
-                    r,
-                    m,
-                    100.0,
-                    4.0,
-                    1.3,
-                    1e-5,
-                    max_sweeps,
-                    impl=impl,
-                    active_sweeps=active_sweeps,
-                    active_size=active_size,
-                )
+                lambda p, s, r, m, kw=kw: pubsve._incremental_fit(p, s, r, m, *solver, **kw)
             )(previous, s[:, 16:], r[:, 16:], mask[:, 16:])
             out[impl] = [model.lam, info.sweeps, info.max_change, inc.lam, inc.s]
         assert model.lam.dtype == dtype and int(jnp.max(info.sweeps)) > 1
