@@ -276,20 +276,19 @@ def _sor_xla(
     dtype = Q.dtype
     n = Q.shape[0]
     A = active_size
-    native = native and dtype in (jnp.float32, jnp.float64)  # the kernel's two types
+    if native:
+        from jcps import sor_native
+
+        native = jnp.dtype(dtype) in sor_native.SUFFIX  # its two float types; others: the loop
 
     def full_sweep(lam, Qlam):
         if native:
-            from jcps import sor_native
-
             return sor_native.full_sweep(Q, rs, diag, mask, lam, Qlam, omega)
         step = partial(_step, Q=Q, rs=rs, diag=diag, mask=mask, omega=omega)
         return jax.lax.fori_loop(0, n, step, (lam, Qlam, jnp.zeros((), dtype)), unroll=UNROLL)
 
     def active_sweeps_of(lam, Qlam):
         if native:
-            from jcps import sor_native
-
             lam = sor_native.active_sweeps(Q, rs, diag, lam, Qlam, omega, tol_abs, active_sweeps, A)
             return lam, Q @ lam
         # The first A support vectors by index (n where fewer: gathers fill, scatters drop).

@@ -3,8 +3,8 @@
 On the CPU, ``jcps.pubsve``'s XLA loop spends a few XLA operations on every
 coordinate step (thousands a fit, each a few microseconds of dispatch), and each full
 sweep streams the whole batch's Q through memory once per step's row. ``native/sor.cc``
-runs the same loops in C++ as two XLA FFI handlers, one problem of the batch after the
-other (on XLA's intra-op threads), in the same float operations: a full sweep, and the
+runs the same loops in C++ as two XLA FFI handlers, the problems of a batch shared
+out over XLA's intra-op threads, in the same float operations: a full sweep, and the
 active-set sweeps with their gather and scatter. Everything else (Q, Qλ = Q @ λ, the
 rounds' stopping rule) stays in XLA. So for batched problems (each with its own Q, as
 the runner fits them) λ, the sweep counts and every array that depends on them are
@@ -112,33 +112,35 @@ def _check() -> str | None:
     """Why the kernel's λ differ from the XLA loop's on a small batch, or None."""
     from jcps import pubsve
 
-    key = jax.random.key(7)
+    ks = jax.random.split(jax.random.key(7), 3)
     n, batch = 40, 6
     for dtype in (jnp.float32, jnp.float64):
+        out = {}
         with jax.enable_x64(dtype == jnp.float64):
-            why = _check_dtype(pubsve, key, n, batch, dtype)
-        if why:
-            return why
-    return None
-
-
-def _check_dtype(pubsve, key, n: int, batch: int, dtype) -> str | None:
-    ks = jax.random.split(key, 3)
-    s = jax.random.uniform(ks[0], (batch, n, 1), dtype)
-    r = -jnp.sin(7 * s[..., 0]) + 0.1 * jax.random.normal(ks[1], (batch, n), dtype)
-    mask = jax.random.uniform(ks[2], (batch, n)) < 0.9
-    out = {}
-    for impl in ("xla", "native"):
-        fit = jax.vmap(
-            lambda s, r, m, impl=impl: pubsve._fit(
-                s, r, m, 100.0, 10.0, 1.0, 1e-6, 5, impl=impl, active_sweeps=20, active_size=8
-            )
-        )
-        model, info = fit(s, r, mask)
-        out[impl] = (np.asarray(model.lam), np.asarray(info.sweeps))
-    for a, b, what in zip(out["xla"], out["native"], ("λ", "sweep counts"), strict=True):
-        if not np.array_equal(a, b):
-            return f"its {what} differ from the XLA loop's ({np.dtype(dtype).name})"
+            s = jax.random.uniform(ks[0], (batch, n, 1), dtype)
+            r = -jnp.sin(7 * s[..., 0]) + 0.1 * jax.random.normal(ks[1], (batch, n), dtype)
+            mask = jax.random.uniform(ks[2], (batch, n)) < 0.9
+            for impl in ("xla", "native"):
+                fit = jax.vmap(
+                    lambda s, r, m, impl=impl: pubsve._fit(
+                        s,
+                        r,
+                        m,
+                        100.0,
+                        10.0,
+                        1.0,
+                        1e-6,
+                        5,
+                        impl=impl,
+                        active_sweeps=20,
+                        active_size=8,
+                    )
+                )
+                model, info = fit(s, r, mask)
+                out[impl] = (np.asarray(model.lam), np.asarray(info.sweeps))
+        for a, b, what in zip(out["xla"], out["native"], ("λ", "sweep counts"), strict=True):
+            if not np.array_equal(a, b):
+                return f"its {what} differ from the XLA loop's ({np.dtype(dtype).name})"
     return None
 
 

@@ -341,6 +341,9 @@ def test_native_kernel_gives_the_xla_loops_lambda_bit_for_bit(dtype, budget):
             kw = dict(impl=impl, active_sweeps=active_sweeps, active_size=active_size)
             fit = jax.vmap(lambda s, r, m, l, kw=kw: pubsve._fit(s, r, m, *solver, l, **kw))
             model, info = jax.jit(fit)(s, r, mask, lam0)
+            # the kernel is what runs (the XLA loop on both sides would pass trivially)
+            ffi = "jcps_sor_full_sweep" in jax.jit(fit).lower(s, r, mask, lam0).as_text()
+            assert ffi == (impl == "native")
             previous = pubsve.PubsveModel(
                 s[:, :16], r[:, :16], lam0[:, :16], mask[:, :16], *[jnp.zeros(B, dtype)] * 3
             )

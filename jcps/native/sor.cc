@@ -2,8 +2,9 @@
 //
 // The loops of jcps.pubsve._sor_xla, step for step and in the same float
 // operations, so that both give the same λ: a full sweep over all n coordinates,
-// and the active-set sweeps over a gathered block of support vectors. Everything
-// else (the gathers, Qλ = Q @ λ, the round's stopping rule) stays in XLA.
+// and the active-set sweeps with their gather of the first support vectors into a
+// block and their scatter back. Everything else (Q, Qλ = Q @ λ, the rounds'
+// stopping rule) stays in XLA.
 // Leading dimensions are a batch (vmap, "broadcast_all"): each batch element is one
 // independent problem; they are shared out over the calling thread and XLA's
 // intra-op pool.
@@ -11,9 +12,10 @@
 // One coordinate step on λ_i (ω the relaxation, d = diag Q, m the mask):
 //     new = max(0, λ_i − ω ((Qλ)_i − r_i) / d_i),  new = m_i ? new : 0,
 //     δ = new − λ_i,  λ_i = new,  Qλ += δ Q_i,  change = max(change, |δ|).
-// max() is XLA's: a NaN operand is returned as it is, max(+0, −0) is +0. Qλ += δ Q_i is one fused multiply-add per
-// element, as XLA's CPU backend emits it (it contracts the product and the sum); the
-// rest is rounded operation by operation (compiled with -ffp-contract=off).
+// max() is XLA's: a NaN operand is returned as it is, max(+0, −0) is +0. Qλ += δ Q_i
+// is one fused multiply-add per element, as XLA's CPU backend emits it (it contracts
+// the product and the sum); the rest is rounded operation by operation (compiled with
+// -ffp-contract=off).
 
 #include <algorithm>
 #include <atomic>
