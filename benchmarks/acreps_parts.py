@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args(argv)
     from benchmarks.run import bench_static
-    from jcps import envs, runner, schema
-    from jcps.features import FeatureSpec
+    from jcps import envs
+    from jcps.core.features import FeatureSpec
+    from jcps.engine import runner, schema
 
     env = envs.make("rastrigin")
     keys = jax.random.split(jax.random.key(0), 50)

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jcps import results
-from jcps.report import run_log_auc
+from jcps.experiment import results
+from jcps.paper.report import run_log_auc
 
 
 def _bootstrap(x: np.ndarray, rng, n: int = 2000) -> tuple[float, float, float]:

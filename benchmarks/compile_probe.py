@@ -12,8 +12,9 @@ import jax
 import numpy as np
 
 from benchmarks.run import bench_static
-from jcps import envs, runner, schema
-from jcps.features import FeatureSpec
+from jcps import envs
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,16 +38,16 @@ for item in "$@"; do
   echo "== $item: $left s left"
   case "$item" in
     probe) timeout "$left" python3 -m benchmarks.probe || impl=(--pubsve-impl xla) ;;
-    reproduce) timeout "$left" python3 -m jcps.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
+    reproduce) timeout "$left" python3 -m jcps.paper.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
       --results results/paper_gpu 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
     bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json ${impl[@]+"${impl[@]}"} 2>&1 | tail -40 ;;
     update_cost) timeout "$((left < 150 ? left : 150))" python3 -m benchmarks.update_cost --runs 250 ${impl[@]+"${impl[@]}"} \
       --out results/bench/update_cost_gpu.json 2>&1 | tail -12 ;;
     scaling) timeout "$left" python3 -m benchmarks.scaling --out results/bench/scaling_gpu ${impl[@]+"${impl[@]}"} 2>&1 | tail -20 ;;
-    study:*) timeout "$left" python3 -m jcps.sweep "experiments/studies/${item#study:}.toml" \
+    study:*) timeout "$left" python3 -m jcps.experiment.sweep "experiments/studies/${item#study:}.toml" \
       --profile paper --out "results/paper/studies/${item#study:}" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
       | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
-    *) timeout "$left" python3 -m jcps.sweep "experiments/$item.toml" --profile paper \
+    *) timeout "$left" python3 -m jcps.experiment.sweep "experiments/$item.toml" --profile paper \
       --out "results/paper/$item" --resume ${impl[@]+"${impl[@]}"} 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
   esac
 done

@@ -18,8 +18,10 @@ import time
 import jax
 import numpy as np
 
-from jcps import creps, envs, runner, schema
-from jcps.features import FeatureSpec
+from jcps import envs
+from jcps.core import reps_dual as creps
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 
 
 def stats(env_name: str, method: str, epsilon: float, n_runs: int = 50) -> dict:

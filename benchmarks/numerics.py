@@ -23,7 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import creps, pubsve
+from jcps.core import pubsve
+from jcps.core import reps_dual as creps
 
 
 def pubsve_problems(key, B: int, n: int = 264):

@@ -26,7 +26,7 @@ N_RUNS = int(os.environ.get("PROBE_RUNS", 64))
 
 
 def main() -> int:
-    from jcps import pubsve
+    from jcps.core import pubsve
 
     key = jax.random.key(0)
     s = jax.random.uniform(key, (N_RUNS, 264, 2))

@@ -26,8 +26,10 @@ BUDGETS = {  # label: (full sweeps, active sweeps)
 
 def capture(env_name: str, n_runs: int, n_episodes: int) -> list[np.ndarray]:
     """Stacked (s, r, mask, H, γ, λ0) of every PUBSVE fit in the runs."""
-    from jcps import envs, pubsve, runner, schema
-    from jcps.features import FeatureSpec
+    from jcps import envs
+    from jcps.core import pubsve
+    from jcps.core.features import FeatureSpec
+    from jcps.engine import runner, schema
 
     store, real_fit = [], pubsve.fit
 
@@ -57,7 +59,7 @@ def capture(env_name: str, n_runs: int, n_episodes: int) -> list[np.ndarray]:
 
 def solver(full: int, active: int, tol: float):
     """V̂ on each problem's own samples after ``pubsve.fit`` with this budget."""
-    from jcps import pubsve
+    from jcps.core import pubsve
 
     def solve(s, r, mask, H, gamma, lam0):
         model, _ = pubsve.fit(

@@ -17,8 +17,10 @@ import jax
 import numpy as np
 
 from benchmarks import reference
-from jcps import envs, kernels, pubsve, runner, schema
-from jcps.features import FeatureSpec
+from jcps import envs
+from jcps.core import kernels, pubsve
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 
 
 def _reference_call(n_episodes: int, update_every: int, method: str, env_name: str):
@@ -97,7 +99,10 @@ def provenance() -> dict:
     """What a benchmark's numbers come from, stored with them: the code (commit, and
     whether files outside ``results/`` differed from it), the host and its processor,
     the packages and the solvers' versions."""
-    from jcps import creps, sor_native, svr, sweep
+    from jcps.core import reps_dual as creps
+    from jcps.core import svr
+    from jcps.core.pubsve import sor_native
+    from jcps.experiment import sweep
 
     return {
         "git": sweep.git_provenance(),
@@ -105,7 +110,7 @@ def provenance() -> dict:
         "cpu": sweep.host_cpu(),  # the host name is the same "vm" on every machine here
         "versions": sweep.package_versions(),
         "solvers": {"creps": creps.VERSION, "pubsve": pubsve.VERSION, "svr": svr.VERSION},
-        # whether PUBSVE's "xla" loop ran as jcps.sor_native's kernel (the same λ)
+        # whether PUBSVE's "xla" loop ran as jcps.core.pubsve.sor_native's kernel (the same λ)
         "pubsve_native": sor_native.enabled(),
     }
 
@@ -258,7 +263,7 @@ def bench_kernels(
     vmapped over ``n_runs`` runs, with the bytes each must move at least."""
     import jax.numpy as jnp
 
-    from jcps import pubsve, svr
+    from jcps.core import pubsve, svr
 
     key = jax.random.key(0)
     s = jax.random.uniform(key, (n_runs, n_svr, 1))
@@ -270,7 +275,7 @@ def bench_kernels(
     def fit_svr(s, y, mask):
         return svr.fit(s, y, mask, 3.3, 1.0, 0.1, n_iter, None, landmarks)[0].w
 
-    settings = schema.PubsveSettings()
+    settings = pubsve.PubsveSettings()
     n_sweeps = settings.max_sweeps if n_sweeps is None else n_sweeps
     cap, k = 64, 200
     carried = jax.vmap(lambda s, r: pubsve.fit(s, r, jnp.ones(cap, bool), 100.0, 3.3)[0])(

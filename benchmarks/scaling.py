@@ -38,9 +38,11 @@ from benchmarks.run import (
     pubsve_impl,
     set_pubsve_impl,
 )
-from jcps import envs, episodes, runner, schema
-from jcps.features import FeatureSpec
-from jcps.sweep import peak_bytes_in_use
+from jcps import envs
+from jcps.core import episodes
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
+from jcps.experiment.sweep import peak_bytes_in_use
 
 UPDATE_EVERY = 200
 # Per update, the largest over the batch of three solver counts (keys of a history row).

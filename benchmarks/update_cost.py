@@ -34,8 +34,8 @@ def _time(fn, *args, repeat: int = 5) -> float:
 
 
 def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
-    from jcps import creps
-    from jcps.kernels import full_precision
+    from jcps.core import reps_dual as creps
+    from jcps.core.kernels import full_precision
 
     out = {}
     key = jax.random.key(0)
@@ -68,14 +68,14 @@ def kernels(n_runs: int, n: int = 200, feature_dims=(3, 11)) -> dict:
 def _routes() -> dict:
     """The C-REPS basis routes compared: jcps's (``creps.thin_svd``), and the SVD of
     the tall matrix (what jcps used on every platform before; cuSOLVER on a GPU)."""
-    from jcps import creps
+    from jcps.core import reps_dual as creps
 
     return {"": creps.thin_svd, " (tall svd)": creps.direct_svd}
 
 
 @contextlib.contextmanager
 def _basis(thin_svd):
-    from jcps import creps
+    from jcps.core import reps_dual as creps
 
     saved, creps.thin_svd = creps.thin_svd, thin_svd
     jax.clear_caches()  # solve_dual is jitted: its cached trace has the old route

@@ -1,7 +1,7 @@
 """Ball throwing with the C MuJoCo simulator stepped from Python, learned by ask/tell.
 
 No MJX in the loop: each throw is C MuJoCo (``mujoco.mj_step``) on the arm model of jcps
-(jcps/assets/arm6.xml), released at 140 ms, flown ballistically to the ground.
+(jcps/envs/assets/arm6.xml), released at 140 ms, flown ballistically to the ground.
 The learner sees only (target, DMP weights) -> reward, as with a real arm.
 
     python examples/arm_c_mujoco.py [--episodes 3000]

@@ -15,9 +15,12 @@ import sys
 COMMANDS = {
     "sweep": ("jcps.sweep", "grid sweeps of one experiment file (TOML), resumable"),
     "figures": ("jcps.figures", "the paper's figures from stored results"),
-    "report": ("jcps.report", "the reproduction report: every claim tested on stored results"),
+    "report": (
+        "jcps.paper.report",
+        "the reproduction report: every claim tested on stored results",
+    ),
     "reproduce": ("jcps.reproduce", "every experiment, figure and the report of one profile"),
-    "initial-throw": ("jcps.initial_throw", "the arm's initial throw (plain REPS)"),
+    "initial-throw": ("jcps.envs.initial_throw", "the arm's initial throw (plain REPS)"),
     "bench": ("benchmarks.run", "jcps against the NumPy reference loop (repository checkout)"),
     "numerics": ("benchmarks.numerics", "solver accuracy at the runner's budgets (checkout)"),
 }

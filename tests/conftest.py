@@ -11,14 +11,14 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 # MuJoCo picks its OpenGL backend when first imported (test_arm.py imports it at
 # collection): choose EGL now, where the user has not, so that test_render.py renders.
-from jcps import render  # noqa: E402
+from jcps.paper import render  # noqa: E402
 
 render.default_gl_backend()
 
 # PUBSVE's native CPU kernel needs a C++ compiler (CI's machines have one). Without
 # one, the XLA loop, chosen quietly: its warning would fail every test that fits V̂
 # (pytest turns warnings into errors); tests/test_pubsve.py skips the kernel's tests.
-from jcps import sor_native  # noqa: E402
+from jcps.core.pubsve import sor_native  # noqa: E402
 
 if sor_native._compiler() is None:
     os.environ["JCPS_NATIVE"] = "0"

@@ -13,8 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import Learner, config, creps, envs, kernels, pubsve, results, schema, svr
-from jcps.features import FeatureSpec
+from jcps import Learner, envs
+from jcps.core import kernels, pubsve, svr
+from jcps.core import reps_dual as creps
+from jcps.core.features import FeatureSpec
+from jcps.engine import schema
+from jcps.experiment import config, results
 
 CATAPULT = envs.make("catapult")
 REWARDS = jax.jit(jax.vmap(CATAPULT.reward_fn))
@@ -195,7 +199,7 @@ def test_learner_rejects_an_empty_box_and_bad_rewards():
         assert same(snapshot(L), before)
     with pytest.raises(ValueError, match="one context"):
         learner().ask(context=[[3.0], [4.0]])
-    from jcps.learner import _reward_value
+    from jcps.engine.learner import _reward_value
 
     with pytest.raises(ValueError, match="beyond the learner's float32 range"):
         _reward_value(2e37, np.float32)
@@ -267,7 +271,7 @@ TINY = BASE.replace("METHODS", '["creps"]').format(extra='dtype = "float64"', gr
 
 
 def sweep(tmp_path, out, resume=False):
-    from jcps import sweep as sw
+    from jcps.experiment import sweep as sw
 
     path = tmp_path / "x.toml"
     path.write_text(TINY.replace("update_every = [50]", "update_every = [50, 100]"))
@@ -275,7 +279,7 @@ def sweep(tmp_path, out, resume=False):
 
 
 def test_an_unwritable_out_folder_is_an_error_before_compiling(tmp_path):
-    from jcps import sweep as sw
+    from jcps.experiment import sweep as sw
 
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -380,7 +384,15 @@ def test_ctrl_c_ends_a_sweep_within_seconds(tmp_path):
     path = tmp_path / "x.toml"
     path.write_text(TINY.replace("update_every = [50]", "update_every = [10, 20, 25, 50]"))
     proc = _popen_with_sigint(
-        [sys.executable, "-m", "jcps.sweep", str(path), "--out", str(tmp_path / "r"), "--quiet"],
+        [
+            sys.executable,
+            "-m",
+            "jcps.experiment.sweep",
+            str(path),
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+        ],
         cwd=Path(__file__).resolve().parent.parent,
         # No persistent compilation cache (make test sets one): from a warm cache the
         # whole sweep could end within the 6 s below, and there would be nothing to stop.
@@ -408,7 +420,7 @@ def test_ctrl_c_ends_a_sweep_while_xla_runs(tmp_path):
     script = tmp_path / "long.py"
     script.write_text(
         "import jax, jax.numpy as jnp\n"
-        "from jcps import sweep\n"
+        "from jcps.experiment import sweep\n"
         "sweep._exit_on_ctrl_c('interrupted here')\n"
         "step = lambda i, v: v * 1.0000001\n"
         "f = jax.jit(lambda x: jax.lax.fori_loop(0, 2_000_000_000, step, x))\n"
@@ -444,7 +456,7 @@ def test_the_ctrl_c_watcher_is_undone_after_the_sweep():
     import signal
     import threading
 
-    from jcps import sweep
+    from jcps.experiment import sweep
 
     def current():
         fd = signal.set_wakeup_fd(-1)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import bandit
+from jcps.core import bandit
 
 
 def reference_choices(rewards_of, n_arms, n_rounds, gamma, B, xi):

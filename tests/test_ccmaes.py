@@ -7,9 +7,11 @@ import numpy as np
 import oracles
 import pytest
 
-from jcps import envs, episodes, features, runner, schema
-from jcps.features import FeatureSpec
-from jcps.methods import accmaes, ccmaes
+from jcps import envs
+from jcps.core import episodes, features
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
+from jcps.methods import ccmaes
 
 # Both sides are float64 with the same formulas; they differ only in the order of
 # sums and in the linear solvers (Cholesky/LU in XLA vs LAPACK via NumPy).
@@ -174,7 +176,7 @@ def test_accmaes_variants_reach_the_rastrigin_optimum_too():
             schema.make_hyper(sigma0=1.0, ridge=1e-10), jax.random.split(jax.random.key(0), 4)
         )
         assert np.median(np.asarray(m.test_error)[:, -1]) < 1.0, method
-    assert accmaes.needs_upper(static)
+    assert static.needs_upper and {"pubsve", "svr", "ccmaes"} <= static.uses
 
 
 def test_one_sample_per_update_is_refused():

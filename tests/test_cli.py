@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jcps import cli, results
+from jcps import cli
+from jcps.experiment import results
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,7 +40,7 @@ def test_load_round_trips_the_stored_arrays():
     assert all(len(v) == n for v in table.values())
     for (method, ue), arrays in runs.items():
         for g, eps in enumerate(arrays["epsilon"]):
-            rows = (table["method"] == method) & (table["update_every"] == ue)
+            rows = (table["configuration"] == method) & (table["update_every"] == ue)
             rows &= table["epsilon"] == eps
             for run in (0, arrays["test_error"].shape[1] - 1):
                 pick = rows & (table["run"] == run)
@@ -52,3 +53,14 @@ def test_load_round_trips_the_stored_arrays():
     assert np.asarray(kl["episode"]).min() == manifest["config"]["grid"]["update_every"][0]
     with pytest.raises(ValueError, match="no metric 'nope'"):
         results.load(folder, "nope")
+
+
+def test_load_gives_method_and_selection_as_two_columns():
+    table = results.load(ROOT / "results" / "quick" / "catapult_active")
+    pairs = set(zip(table["configuration"], table["method"], table["selection"], strict=True))
+    assert pairs == {
+        ("creps+active", "creps", "active"),
+        ("creps+round_robin", "creps", "round_robin"),
+    }
+    with pytest.raises(ValueError, match=r"no metric 'klx'.*'kl'"):
+        results.load(ROOT / "results" / "quick" / "catapult_active", metric="klx")

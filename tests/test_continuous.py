@@ -7,8 +7,10 @@ import numpy as np
 import oracles
 import pytest
 
-from jcps import envs, pubsve, runner, schema
-from jcps.features import FeatureSpec
+from jcps import envs
+from jcps.core import pubsve
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 from jcps.selection import continuous
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import oracles as reference
 import pytest
 
-from jcps import creps
+from jcps.core import reps_dual as creps
 
 
 def problem(seed, n, F, scale):

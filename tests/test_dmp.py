@@ -4,13 +4,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import dmp
+from jcps.envs import dmp
 
 SPEC = dmp.DMPSpec(n_joints=3)
 
 
 def reference(w, start, goal, spec=SPEC):
-    """Step by step, straight from the formulas (no shared code with jcps.dmp)."""
+    """Step by step, straight from the formulas (no shared code with jcps.envs.dmp)."""
     tau, dt, a, b = spec.execution_time, spec.dt, spec.alpha, spec.beta
     ax = -np.log(0.01)
     t_c = np.linspace(0, tau, spec.n_basis)

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import features
-from jcps.features import FeatureSpec
+from jcps.core import features
+from jcps.core.features import FeatureSpec
 
 
 @pytest.mark.parametrize(("name", "degree"), [("affine", 1), ("quadratic", 2), ("cubic", 3)])

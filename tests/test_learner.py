@@ -4,8 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-from jcps import Learner, envs, runner, schema
-from jcps.features import FeatureSpec
+from jcps import Learner, envs
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 
 ENV = envs.make("catapult")
 UE, U = 50, 3
@@ -120,7 +121,7 @@ def test_save_load_continue_equals_an_uninterrupted_run(tmp_path, selection):
 
 
 def _eager_mean(learner, s):
-    from jcps import features, policy
+    from jcps.core import features, policy
 
     lo, hi = (np.asarray(x, float) for x in (ENV.context_low, ENV.context_high))
     u = jax.numpy.asarray((np.asarray(s, float) - lo) / (hi - lo), jax.numpy.result_type(float))

@@ -6,7 +6,7 @@ import numpy as np
 import oracles as reference
 import pytest
 
-from jcps import policy
+from jcps.core import policy
 
 
 @pytest.mark.parametrize("covariance_mean", ["old", "new"])

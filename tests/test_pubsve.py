@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from jcps import pubsve, sor_native
+from jcps.core import pubsve
+from jcps.core.pubsve import sor_native
 
 needs_compiler = pytest.mark.skipif(sor_native._compiler() is None, reason="no C++ compiler")
 
@@ -193,11 +194,13 @@ def test_unknown_impl_is_refused():
 def test_impl_is_explicit_and_auto_follows_the_backend(monkeypatch):
     """impl="pallas" runs the kernel, "xla" the loop; "auto" picks by the backend only
     (no environment variable changes the numerics behind a run's back)."""
-    import jcps.sor_pallas
+    import jcps.core.pubsve.sor_pallas
 
     calls = []
-    real = jcps.sor_pallas.sor
-    monkeypatch.setattr(jcps.sor_pallas, "sor", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = jcps.core.pubsve.sor_pallas.sor
+    monkeypatch.setattr(
+        jcps.core.pubsve.sor_pallas, "sor", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
     s, r = jnp.linspace(0, 1, 6)[:, None], jnp.arange(6.0)
     pubsve.fit(s, r, jnp.ones(6, bool), 1.0, 1.0, max_sweeps=5, impl="pallas")
     assert calls == [1]
@@ -418,3 +421,29 @@ def test_native_kernel_takes_large_active_blocks_and_leaves_other_dtypes_to_xla(
     half = [x.astype(jnp.float16) if getattr(x, "dtype", None) == jnp.float32 else x for x in args]
     model, _ = pubsve._fit(*half, impl="native", active_sweeps=2, active_size=8)
     assert model.lam.dtype == jnp.float16
+
+
+@needs_compiler
+def test_the_native_check_compares_with_the_xla_loop_and_sees_one_ulp(monkeypatch):
+    """The check (run once a build) solves its problems with ``sor_xla`` alone and with
+    the kernel's sweeps: equal here, and a sweep off by one ulp is caught."""
+    from jcps.core.pubsve import sor_xla
+
+    assert sor_native._load() is None
+    assert sor_native._check() is None
+    good = sor_native.SWEEPS
+
+    def full(*args):
+        lam, qlam, change = good.full(*args)
+        return lam * (1 + jnp.finfo(lam.dtype).eps), qlam, change
+
+    monkeypatch.setattr(sor_native, "SWEEPS", sor_xla.Sweeps(full, good.active))
+    assert sor_native._check() == "its λ differ from the XLA loop's (float32)"
+
+
+@needs_compiler
+def test_python_m_pubsve_builds_checks_and_says_so(capsys):
+    from jcps.core.pubsve.__main__ import main
+
+    assert main() == 0
+    assert capsys.readouterr().out == "native SOR kernel: on\n"

@@ -6,10 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import envs, methods, runner, schema, selection
-from jcps.features import FeatureSpec
+from jcps import envs, methods, selection
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
+from jcps.experiment import names
 
-METHOD_PARTS = ("init", "update", "needs_upper", "numerics", "State", "Info")
+METHOD_PARTS = ("init", "update", "USES", "State", "Info")
 
 
 @pytest.mark.parametrize("name", methods.NAMES)
@@ -20,16 +22,17 @@ def test_method_contract(name):
     for part in METHOD_PARTS:
         assert hasattr(module, part), f"{name} lacks {part}"
     assert "policy" in module.State._fields
-    assert methods.label(name) == methods.REGISTRY[name][1]
+    assert names.label(name) == methods.REGISTRY[name][1]
     env = envs.make("rastrigin")
     static = schema.make_static(
         FeatureSpec("quadratic", 1), n_updates=2, update_every=40, method=name, svr_iters=5
     )
-    assert isinstance(module.numerics(static), dict) and module.numerics(static)
+    assert set(static.uses) <= set(schema.components()), "every group it uses is declared"
+    assert schema.numerics(static), "every method runs a versioned solver (hashed)"
     state, m = jax.jit(runner.make_run(static, env))(schema.make_hyper(), jax.random.key(0))
     flat = runner.flat_metrics(m)
-    names = [n for part in m if hasattr(part, "_fields") for n in part._fields]
-    assert len(names) == len(set(names)), "metric names must be unique when flattened"
+    fields = [n for part in m if hasattr(part, "_fields") for n in part._fields]
+    assert len(fields) == len(set(fields)), "metric names must be unique when flattened"
     assert set(module.Info._fields) <= set(flat)
     assert all(np.all(np.isfinite(np.asarray(v))) for v in flat.values())
     if "kl" in flat:  # the REPS methods: the update's KL meets its bound ε = 1
@@ -44,7 +47,7 @@ def test_selection_contract(name):
     """Each selection chooses contexts in [0, 1]^M, and sequential ones record one
     Info per update."""
     module = selection.get(name)
-    assert hasattr(module, "BATCHED") and hasattr(module, "needs_upper")
+    assert hasattr(module, "BATCHED") and (hasattr(module, "USES") or hasattr(module, "uses"))
     parts = ("contexts",) if module.BATCHED else ("init", "choose", "observe", "info")
     for part in parts:
         assert hasattr(module, part), f"{name} lacks {part}"

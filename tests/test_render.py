@@ -1,12 +1,13 @@
-"""Offscreen MuJoCo rendering of the arm (``jcps.render``) and Fig. 4(a)'s files."""
+"""Offscreen MuJoCo rendering of the arm (``jcps.paper.render``) and Fig. 4(a)'s files."""
 
 import json
 
 import numpy as np
 import pytest
 
-from jcps import figures, illustrations, render, results
 from jcps.envs import arm
+from jcps.experiment import results
+from jcps.paper import figures, illustrations, render
 
 START = np.array([0.0, 1.2, 1.2, 0.0, 0.5, 0.0])  # arm.START
 GOAL = np.array([0.0, 0.8, 0.0, 0.0, -0.5, 0.0])  # arm.GOAL

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jcps import report, results
+from jcps.experiment import results
+from jcps.paper import report, studies, verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "results" / "paper"
@@ -264,15 +265,15 @@ def test_the_outlook_sections_agree_with_a_recomputation():
 
 
 def test_report_does_not_import_jax():
-    code = "import sys, jcps.report; assert 'jax' not in sys.modules"
+    code = "import sys, jcps.paper.report; assert 'jax' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
 def test_reproduce_draws_a_figure_once_the_folders_it_reads_are_final(monkeypatch, tmp_path):
-    """jcps.reproduce hands a figure to its worker processes only when every folder it
+    """jcps.paper.reproduce hands a figure to its worker processes only when every folder it
     reads that this invocation runs has finished (the outlook's figures read the REPS
     folders too); the rest at the end."""
-    from jcps import figures, reproduce
+    from jcps.paper import figures, reproduce
 
     submitted: list[int] = []
 
@@ -303,7 +304,7 @@ def test_reproduce_draws_a_figure_once_the_folders_it_reads_are_final(monkeypatc
 def test_reproduce_draws_a_computed_folder_once_its_worker_is_done(monkeypatch, tmp_path):
     """Fig. 1's toy fits are computed in a worker process (``_FigureJobs``' compute): its
     figure is handed out once that job is done, not before; a failed job raises."""
-    from jcps import figures, reproduce
+    from jcps.paper import figures, reproduce
 
     submitted: list = []
 
@@ -372,12 +373,12 @@ def test_fig5_note_names_the_batches_of_differing_round_robins():
         return {"study": study, "final_round_robin": rr, "round_robin_batch": batch}
 
     same = [row("catapult_active", 0.625, 100), row("fig5_one_step", 0.625, 100)]
-    assert report._fig5_round_robin_note([*same, row("fig5_penalty01", 0.288, 100)]) is None
-    note = report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 300)])
+    assert studies.fig5_round_robin_note([*same, row("fig5_penalty01", 0.288, 100)]) is None
+    note = studies.fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 300)])
     assert "0.625 in sweeps of 100 runs a call; 0.637 in sweeps of 300" in note
     # same batches (or unrecorded ones): the note would name a cause it has not seen
-    assert report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 100)]) is None
-    assert report._fig5_round_robin_note([*same, row("fig5_gamma", 0.637, None)]) is None
+    assert studies.fig5_round_robin_note([*same, row("fig5_gamma", 0.637, 100)]) is None
+    assert studies.fig5_round_robin_note([*same, row("fig5_gamma", 0.637, None)]) is None
 
 
 @pytest.mark.parametrize("n_runs, tested", [(4, False), (8, True)])
@@ -398,8 +399,8 @@ def test_best_configuration_claims_are_gated_like_the_paired_tests(tmp_path, n_r
 def test_divergence_verdict_needs_both_ridges():
     """A divergence seen at one ridge of two is partly reproduced, not reproduced."""
     R, P, N = report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED
-    assert report._both_ridges(R, N) == P
-    assert report._both_ridges(N, R) == P
-    assert report._both_ridges(R, P) == P
-    assert report._both_ridges(R, R) == R
-    assert report._both_ridges(N, N) == N
+    assert verdicts.both_ridges(R, N) == P
+    assert verdicts.both_ridges(N, R) == P
+    assert verdicts.both_ridges(R, P) == P
+    assert verdicts.both_ridges(R, R) == R
+    assert verdicts.both_ridges(N, N) == N

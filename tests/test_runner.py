@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jcps import envs, runner, schema
-from jcps.features import FeatureSpec
+from jcps import envs
+from jcps.core.features import FeatureSpec
+from jcps.engine import runner, schema
 
 ENV = envs.make("rastrigin")
 SMALL = schema.make_static(FeatureSpec("quadratic", 1), n_updates=4, update_every=50)
@@ -27,7 +28,7 @@ def test_vmap_equals_loop(static):
     run = runner.make_run(static, ENV)
     keys = jax.random.split(jax.random.key(1), 3)
     eps = jnp.array([0.5, 1.0, 2.0])
-    axes = jax.tree.map(lambda _: None, schema.Hyper())
+    axes = jax.tree.map(lambda _: None, schema.make_hyper())
     axes = axes._replace(creps=axes.creps._replace(epsilon=0))
     _, batched = jax.jit(jax.vmap(run, in_axes=(axes, 0)))(schema.make_hyper(epsilon=eps), keys)
     for i in range(3):
@@ -217,8 +218,8 @@ def test_numerics_hash_pubsve_where_it_is_fitted(monkeypatch):
     """A configuration's hash carries PUBSVE's version and budget exactly where its
     arrays depend on them: aC-REPS and D-UCB fit V̂, C-REPS with uniform contexts does
     not. Version 1 is recorded by the keys' absence (the stored results' hashes)."""
-    from jcps import pubsve
-    from jcps.features import FeatureSpec
+    from jcps.core import pubsve
+    from jcps.core.features import FeatureSpec
 
     def numerics(method, selection="uniform", **settings):
         static = schema.make_static(

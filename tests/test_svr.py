@@ -7,8 +7,9 @@ import pytest
 from scipy import stats
 from sklearn.svm import SVR
 
-from jcps import acreps, kernels, svr
-from jcps.kernels import rbf
+from jcps.core import kernels, svr
+from jcps.core import training_set as acreps
+from jcps.core.kernels import rbf
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from jcps import config, figures, results, sweep
+from jcps.experiment import config, results, sweep
+from jcps.paper import figures
 
 # Runs compiled for another batch shape (a device's shard) are vectorised differently
 # by XLA, so they agree to rounding, not bit for bit; the C-REPS dual keeps the best
@@ -58,7 +59,8 @@ def test_profile_and_overrides(tiny):
 
 
 def test_a_solver_change_invalidates_only_the_configurations_that_use_it(monkeypatch):
-    from jcps import creps, svr
+    from jcps.core import reps_dual as creps
+    from jcps.core import svr
 
     exp = config.load(config.Path(__file__).parent.parent / "experiments" / "arm.toml")
     before = {m: sweep._config_hash(exp, m, 50) for m in ("creps", "acreps")}
@@ -74,7 +76,8 @@ def _solver_versions_of(monkeypatch, stored) -> dict:
     """Set the solvers' versions to those a stored file records (its manifest entry)."""
     import json
 
-    from jcps import creps, pubsve, svr
+    from jcps.core import pubsve, svr
+    from jcps.core import reps_dual as creps
 
     entry = json.loads(str(stored["manifest_entry"]))
     for module, name in ((creps, "creps"), (svr, "svr")):
@@ -153,7 +156,7 @@ def test_bad_experiment_files(tiny, edit, match):
 
 def test_cli_reports_bad_files_without_running(tiny, capsys, monkeypatch):
     tiny.write_text(TINY.replace("epsilon = [0.5, 1.0]", "epsilon = [0.0]"))
-    monkeypatch.setattr(sys, "argv", ["jcps.sweep"])
+    monkeypatch.setattr(sys, "argv", ["jcps.experiment.sweep"])
     assert sweep.main([str(tiny)]) == 2
     assert "epsilon" in capsys.readouterr().err
 
@@ -246,7 +249,7 @@ def test_chunked_sweep_equals_one_call(tiny, tmp_path):
 
 
 def test_experiments_started_together_equal_one_at_a_time(tiny, tmp_path):
-    """Two experiments compiling in one shared pool (as ``jcps.reproduce`` starts
+    """Two experiments compiling in one shared pool (as ``jcps.paper.reproduce`` starts
     them) give the arrays of each run on its own."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -356,7 +359,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
 
     whole = sweep.run_experiment(config.load(tiny), tmp_path / "whole", progress=False)
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "jcps.sweep", str(tiny), "--out", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "jcps.experiment.sweep", str(tiny), "--out", str(out), "--quiet"]
     env = os.environ | {"JAX_PLATFORMS": "cpu"}
     proc = subprocess.Popen(cmd, env=env)
     deadline = time.time() + 300
@@ -392,7 +395,7 @@ def test_two_distributed_processes_equal_one_process(tiny, tmp_path):
             [
                 sys.executable,
                 "-m",
-                "jcps.sweep",
+                "jcps.experiment.sweep",
                 str(tiny),
                 "--out",
                 str(out),
@@ -425,6 +428,8 @@ def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monk
     import hashlib
     import subprocess
 
+    from jcps.experiment import provenance
+
     def git(*args):
         return subprocess.run(
             ["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True
@@ -442,26 +447,27 @@ def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monk
     b = git("rev-parse", "HEAD").strip()
     (tmp_path / "a.py").write_text("x = 3\n")
     git("commit", "-qam", "C")
-    monkeypatch.setattr(sweep, "_git", git)
+    monkeypatch.setattr(provenance, "_git", git)
     diff = git("diff", a, b, "--", ".", ":(exclude)results")
     recorded = {"commit": a, "dirty": True, "dirty_files": ["a.py"],
                 "diff_sha256": hashlib.sha256(diff.encode()).hexdigest()}  # fmt: skip
-    assert sweep.resolve_commit(recorded) == b
-    git_record = sweep.resolved_git(recorded)
+    assert provenance.resolve_commit(recorded) == b
+    git_record = provenance.resolved_git(recorded)
     assert git_record["commit"] == b and git_record["dirty"] is False
     assert git_record["recorded"] == recorded
-    assert sweep.resolved_git(git_record) == git_record  # verifying again changes nothing
+    assert provenance.resolved_git(git_record) == git_record  # verifying again changes nothing
     p = {"commit": b, "dirty": False, "diff_sha256": None, "recorded_commit": a}
     assert results.commit_note(p).startswith(f"commit {b[:10]} (clean; recorded as {a[:10]}")
-    assert sweep.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
-    assert sweep.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
-    assert sweep.resolve_commit(recorded | {"dirty": False}) is None
+    assert provenance.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
+    assert provenance.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
+    assert provenance.resolve_commit(recorded | {"dirty": False}) is None
 
 
 def test_benchmark_json_names_its_code_packages_and_solvers():
     """``make bench`` and the scaling benchmark store where their numbers come from."""
     from benchmarks import run
-    from jcps import creps, pubsve, svr
+    from jcps.core import pubsve, svr
+    from jcps.core import reps_dual as creps
 
     p = run.provenance()
     assert p["git"]["commit"] == sweep.git_provenance()["commit"]
@@ -474,6 +480,8 @@ def test_benchmark_json_names_its_code_packages_and_solvers():
 def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
     """An untracked link (a virtual environment linked into a worktree, say) makes the
     tree dirty by its target; reading it as a file used to lose the whole record."""
+    from jcps.experiment import provenance
+
     (tmp_path / "env").mkdir()
     (tmp_path / "venv").symlink_to(tmp_path / "env")
 
@@ -484,8 +492,8 @@ def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
             return "a" * 40 + "\n"
         return "venv\0" if "ls-files" in args else ""
 
-    monkeypatch.setattr(sweep, "_git", fake_git)
-    p = sweep.git_provenance()
+    monkeypatch.setattr(provenance, "_git", fake_git)
+    p = provenance.git_provenance()
     assert p["commit"] == "a" * 40 and p["dirty"] and p["dirty_files"] == ["venv"]
     assert p["diff_sha256"] is not None
 

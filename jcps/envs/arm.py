@@ -1,6 +1,6 @@
 """Ball throwing with a 6-DOF arm: DMP joint targets, MuJoCo MJX physics (SPEC §7.3).
 
-The arm (``jcps/assets/arm6.xml``: shoulder yaw and pitch, elbow, three wrist
+The arm (``jcps/envs/assets/arm6.xml``: shoulder yaw and pitch, elbow, three wrist
 joints, about 1 m of reach on a 1 m pedestal, facing +y) starts at rest in the
 start pose; position actuators track the DMP's joint targets, one target per
 4 ms control step (the one the DMP reaches at the end of the step), held over
@@ -32,10 +32,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jcps import dmp
+from jcps.envs import dmp
 from jcps.envs.base import Env
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
+ASSETS = Path(__file__).resolve().parent / "assets"
 MODEL_PATH = ASSETS / "arm6.xml"
 INITIAL_WEIGHTS_PATH = ASSETS / "arm6_initial_weights.npy"
 JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")

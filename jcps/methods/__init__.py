@@ -4,21 +4,25 @@ A method module is a pair of pure functions over a NamedTuple state (optax's and
 evosax's shape), read by the runner and the ask/tell learner alike:
 
 - ``init(static, hyper, task) -> State``: the initial state; ``State.policy`` is the
-  upper-level policy (``jcps.policy.PolicyState``) that episodes are sampled from;
+  upper-level policy (``jcps.core.policy.PolicyState``) that episodes are sampled from;
 - ``update(static, hyper, state, batch, key) -> (State, Info)``: one policy update
-  after a batch of episodes (``jcps.episodes.Batch``); ``Info`` is a NamedTuple of
+  after a batch of episodes (``jcps.core.episodes.Batch``); ``Info`` is a NamedTuple of
   scalars, recorded per update in the metrics;
-- ``needs_upper(static) -> bool``: whether the run must fit PUBSVE's V̂ for it;
-- ``numerics(static) -> dict``: the solver versions and settings its arrays depend
-  on beyond the experiment file (part of every sweep configuration's hash);
+- ``USES``: the parameter groups its runs read (``"policy"``, ``"creps"``,
+  ``"pubsve"``, ``"svr"``, ... : ``jcps.engine.schema.SOLVERS`` and the other
+  components'). A run fits PUBSVE's V̂ when its method or selection uses
+  ``"pubsve"``, and its configuration hash carries the versions of the solvers used;
+- optionally ``PARAMS`` (``jcps.core.params.Params``): its own traced values and
+  settings, with their rules and defaults, in experiment files by their flat names;
 - optionally ``check(static)``: raise ValueError for settings it cannot use.
 
-A new method is one module plus one line here. The registry imports a module only
-when it is asked for (figures and reports read the labels without JAX).
+A new method is one module plus one line here (``register`` for a module outside
+jcps). The registry imports a module only when it is asked for (figures and reports
+read the labels without JAX).
 
 Example:
-    >>> label("acreps"), label("creps+active")
-    ('aC-REPS', 'C-REPS + active context selection')
+    >>> REGISTRY["acreps"][1]
+    'aC-REPS'
 """
 
 import importlib
@@ -36,16 +40,12 @@ NAMES = tuple(REGISTRY)
 def get(name: str):
     """The method's module."""
     if name not in REGISTRY:
-        raise ValueError(f"unknown method {name!r}; choose one of {NAMES}")
+        raise ValueError(f"unknown method {name!r}; choose one of {tuple(REGISTRY)}")
     return importlib.import_module(REGISTRY[name][0])
 
 
-def label(name: str) -> str:
-    """A sweep method's label: ``<method>`` or ``<method>+<selection>``."""
-    from jcps import selection
-
-    method, _, chosen = name.partition("+")
-    base = REGISTRY[method][1] if method in REGISTRY else method
-    if chosen and chosen != "uniform":
-        return f"{base} + {selection.REGISTRY.get(chosen, (None, chosen))[1]}"
-    return base
+def register(name: str, module: str, label: str | None = None) -> None:
+    """Add a method: ``module`` is its dotted import path (``mypackage.my_method``)."""
+    if "+" in name or not name.isidentifier():
+        raise ValueError(f"a method's name is an identifier without '+', got {name!r}")
+    REGISTRY[name] = (module, label or name)

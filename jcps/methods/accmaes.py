@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps import acreps as kernels
-from jcps import policy
-from jcps.episodes import Batch, Task
+from jcps.core import policy
+from jcps.core import training_set as kernels
+from jcps.core.episodes import Batch, Task
+from jcps.core.params import Hyper, Static
 from jcps.methods import acreps, ccmaes
-from jcps.schema import Hyper, Static
 
 DRAW = False  # variant (a): the last N episodes
 
@@ -45,12 +45,9 @@ class Info(NamedTuple):
 check = ccmaes.check
 
 
-def needs_upper(static: Static) -> bool:
-    return True
-
-
-def numerics(static: Static) -> dict:
-    return acreps.numerics(static) | ccmaes.numerics(static)
+# aC-REPS's normalisation (its hash has carried the C-REPS dual's version since it
+# was written) and C-CMA-ES's update.
+USES = (*acreps.USES, *ccmaes.USES[1:])
 
 
 def init(static: Static, hyper: Hyper, task: Task) -> State:

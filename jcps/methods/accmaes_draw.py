@@ -6,8 +6,8 @@ from __future__ import annotations
 from functools import partial
 
 from jcps.methods import accmaes
-from jcps.methods.accmaes import Info, State, check, init, needs_upper, numerics
+from jcps.methods.accmaes import USES, Info, State, check, init
 
-__all__ = ["Info", "State", "check", "init", "needs_upper", "numerics", "update"]
+__all__ = ["USES", "Info", "State", "check", "init", "update"]
 
 update = partial(accmaes.update, draw=True)

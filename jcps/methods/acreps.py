@@ -2,9 +2,9 @@
 drawn from the whole history by a softmax over normalised rewards.
 
 r̄ = (r − r̃(s)) / (V̂(s) − r̃(s)): V̂ is PUBSVE's upper boundary (fitted by the runner,
-``jcps.upper``, and handed over in the batch), r̃ an ε-SVR's reward level, refitted
+``jcps.engine.upper``, and handed over in the batch), r̃ an ε-SVR's reward level, refitted
 after every batch on a uniform reservoir subsample of the history and warm-started.
-The kernels are ``jcps.acreps`` (normalisation, draw, reservoir) and ``jcps.svr``.
+The kernels are ``jcps.core.training_set`` (normalisation, draw, reservoir) and ``jcps.core.svr``.
 """
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps import acreps, kernels, policy, pubsve, svr
-from jcps.episodes import Batch, Task
+from jcps.core import kernels, policy, pubsve, svr
+from jcps.core import training_set as acreps
+from jcps.core.episodes import Batch, Task
+from jcps.core.params import Hyper, Params, Static
 from jcps.methods import creps
-from jcps.schema import Hyper, Static
 
 
 class State(NamedTuple):
@@ -38,13 +39,15 @@ class Info(NamedTuple):
     svr_kkt: Float[Array, ""]  # the SVR fit's KKT violation
 
 
-def needs_upper(static: Static) -> bool:
-    return True
+class AcrepsHyper(NamedTuple):
+    tau: float = 10.0  # softmax temperature of the training-set draw
 
 
-def numerics(static: Static) -> dict:
-    settings = {f"svr_{k}": getattr(static.svr, k) for k in ("max_samples", "iters", "landmarks")}
-    return creps.numerics(static) | {"svr": svr.VERSION} | settings
+PARAMS = Params(
+    "acreps", hyper=AcrepsHyper, rules={"tau": (lambda v: v >= 0, ">= 0")}, labels={"tau": "τ"}
+)
+# V̂ (PUBSVE) and r̃ (the SVR) normalise the rewards; the draw reads τ.
+USES = (*creps.USES, "acreps", "pubsve", "svr")
 
 
 def _reservoir_size(static: Static) -> int:

@@ -31,10 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps import episodes, features, policy
-from jcps.episodes import Batch, Task
-from jcps.kernels import full_precision
-from jcps.schema import Hyper, Static
+from jcps.core import episodes, features, policy
+from jcps.core.episodes import Batch, Task
+from jcps.core.kernels import full_precision
+from jcps.core.params import Hyper, Params, Static
 
 VERSION = 1  # bumped when a change of code alters this update's results
 STEP_CAP = 0.6  # log of the largest step-size factor per update (SPEC §9 step 8)
@@ -96,12 +96,8 @@ def check(static: Static) -> None:
         )
 
 
-def needs_upper(static: Static) -> bool:
-    return False
-
-
-def numerics(static: Static) -> dict:
-    return {"ccmaes": VERSION}
+PARAMS = Params("ccmaes", versioned=True)  # no values of its own; σ0 and λ are the policy's
+USES = ("policy", "ccmaes")
 
 
 def init(static: Static, hyper: Hyper, task: Task) -> State:

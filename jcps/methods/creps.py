@@ -8,16 +8,16 @@ chosen: aC-REPS calls it with its own training set.
 Example:
     >>> import jax, jax.numpy as jnp
     >>> from jcps import episodes, schema
-    >>> from jcps.features import FeatureSpec
+    >>> from jcps.core.features import FeatureSpec
     >>> static = schema.make_static(FeatureSpec("affine", 1), n_updates=1, update_every=30)
     >>> task = episodes.Task(*(jnp.array(v) for v in ([0.0], [1.0], [-5.0], [5.0], [1.0])))
-    >>> state = init(static, schema.Hyper(), task)
+    >>> state = init(static, schema.make_hyper(), task)
     >>> u = jax.random.uniform(jax.random.key(0), (30, 1))
     >>> theta = state.policy.W[:, 0] + jax.random.normal(jax.random.key(1), (30, 1))
     >>> h = episodes.empty_history(30, 1, 1, jnp.result_type(float))
     >>> h = episodes.append(h, u, theta, -theta[:, 0] ** 2)
     >>> batch = episodes.Batch(h, None, None, None, task)
-    >>> state, info = update(static, schema.Hyper(), state, batch, None)
+    >>> state, info = update(static, schema.make_hyper(), state, batch, None)
     >>> bool(abs(info.kl - 1.0) < 1e-2)
     True
 """
@@ -30,9 +30,10 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jcps import creps, features, policy
-from jcps.episodes import Batch, Task
-from jcps.schema import Hyper, Static
+from jcps.core import features, policy
+from jcps.core import reps_dual as creps
+from jcps.core.episodes import Batch, Task
+from jcps.core.params import Hyper, Static
 
 
 class State(NamedTuple):
@@ -49,12 +50,7 @@ class Info(NamedTuple):
     trace_sigma: Float[Array, ""]  # trace of the policy's Σ after the update
 
 
-def needs_upper(static: Static) -> bool:
-    return False
-
-
-def numerics(static: Static) -> dict:
-    return {"creps": creps.VERSION}
+USES = ("policy", "creps")  # the groups its runs read (their numerics are hashed)
 
 
 def init(static: Static, hyper: Hyper, task: Task) -> State:

@@ -11,9 +11,13 @@ Two shapes, told apart by the module's ``BATCHED``:
   (State, ρ)`` and ``info(static, arms, rhos, contexts) -> Info`` (per-update
   diagnostics).
 
-Every module has ``needs_upper(static)``: whether it reads PUBSVE's V̂ (``upper``),
-and may have ``check(static)``, which ``Static`` calls to refuse settings it cannot use.
-A new selection is one module plus one line here (imported when asked for).
+Every module declares the parameter groups it reads: ``USES`` (a tuple), or
+``uses(static)`` where that depends on its settings (D-UCB reads PUBSVE's V̂ only for
+the monotonic progress); a run fits V̂ when its method or selection uses
+``"pubsve"``. It may declare ``PARAMS`` (``jcps.core.params.Params``: its own traced
+values and settings) and ``check(static)``, called to refuse settings it cannot use.
+A new selection is one module plus one line here (``register`` for a module outside
+jcps; imported when asked for).
 """
 
 import importlib
@@ -30,5 +34,12 @@ NAMES = tuple(REGISTRY)
 def get(name: str):
     """The selection's module."""
     if name not in REGISTRY:
-        raise ValueError(f"unknown context selection {name!r}; choose one of {NAMES}")
+        raise ValueError(f"unknown context selection {name!r}; choose one of {tuple(REGISTRY)}")
     return importlib.import_module(REGISTRY[name][0])
+
+
+def register(name: str, module: str, label: str | None = None) -> None:
+    """Add a context selection: ``module`` is its dotted import path."""
+    if "+" in name or not name.isidentifier():
+        raise ValueError(f"a selection's name is an identifier without '+', got {name!r}")
+    REGISTRY[name] = (module, label or name)

@@ -24,17 +24,41 @@ Fixed shapes, pure functions, vmappable.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from jcps import bandit, pubsve
-from jcps.kernels import rbf
-from jcps.schema import Hyper, Static
+from jcps.core import bandit, pubsve
+from jcps.core.kernels import rbf
+from jcps.core.params import Hyper, Params, Static, positive_ints
 
 BATCHED = False
+
+
+class ContinuousHyper(NamedTuple):
+    width: float = 100.0  # RBF width w of the progress model on normalised contexts
+
+
+@dataclass(frozen=True)
+class ContinuousSettings:
+    candidates: int = 256  # uniform candidate contexts per episode
+    memory: int = 1000  # episodes the progress model remembers (a ring buffer)
+
+    def __post_init__(self):
+        positive_ints(self, "continuous_", ("candidates", "memory"))
+
+
+PARAMS = Params(
+    "continuous",
+    hyper=ContinuousHyper,
+    hyper_prefix="continuous_",
+    rules={"width": (lambda v: v > 0, "> 0")},
+    settings=ContinuousSettings,
+    settings_prefix="continuous_",
+)
 
 
 class State(NamedTuple):
@@ -60,8 +84,7 @@ def check(static: Static) -> None:
         )
 
 
-def needs_upper(static: Static) -> bool:
-    return True
+USES = ("bandit", "pubsve", "continuous")  # D-UCB's γ, B, ξ; V̂ for ρ; its own model
 
 
 def init(static: Static, dtype) -> State:

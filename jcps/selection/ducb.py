@@ -1,7 +1,7 @@
 """Active context selection (paper §5; SPEC §6): a discounted-UCB bandit over K
 training contexts on a regular grid of the box, rewarded by an intrinsic reward ρ
 (the paper's monotonic progress max(0, r − V̂(s)) beyond PUBSVE's upper boundary).
-The bandit's kernel is ``jcps.bandit``; its traced parameters are ``Hyper.bandit``.
+The bandit's kernel is ``jcps.core.bandit``; its traced parameters are ``Hyper.bandit``.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from jcps import bandit, kernels, pubsve
-from jcps.schema import Hyper, Static
+from jcps.core import bandit, kernels, pubsve
+from jcps.core.params import Hyper, Static
 
 BATCHED = False
 STRATEGY = "active"
@@ -24,8 +24,11 @@ class Info(NamedTuple):
     rho_positive: Float[Array, ""]  # the fraction of the batch's episodes with ρ > 0
 
 
-def needs_upper(static: Static) -> bool:
-    return static.bandit.intrinsic_reward == "monotonic_progress"
+def uses(static: Static) -> tuple[str, ...]:
+    """The bandit, and PUBSVE's V̂ where ρ is the monotonic progress beyond it."""
+    if static.bandit.intrinsic_reward == "monotonic_progress":
+        return ("bandit", "pubsve")
+    return ("bandit",)
 
 
 def training_contexts(static: Static, dtype) -> Float[Array, "K M"]:

@@ -4,15 +4,13 @@ diagnostics record ρ where the run fits V̂ anyway (aC-REPS) and 0 where it doe
 
 from __future__ import annotations
 
-from jcps.schema import Static
 from jcps.selection import ducb
 from jcps.selection.ducb import BATCHED, Info, info, init, observe
 
-__all__ = ["BATCHED", "Info", "choose", "info", "init", "needs_upper", "observe"]
+__all__ = ["BATCHED", "USES", "Info", "choose", "info", "init", "observe"]
 
 
-def needs_upper(static: Static) -> bool:
-    return False
+USES = ("bandit",)  # the bandit's state, for the diagnostics; never V̂
 
 
 def choose(static, hyper, state, key=None):

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import jax
 
-from jcps.schema import Static
+from jcps.core.params import Static
 
 BATCHED = True
 
 
-def needs_upper(static: Static) -> bool:
-    return False
+USES = ()
 
 
 def contexts(static: Static, key: jax.Array, dtype) -> jax.Array:

@@ -1,0 +1,160 @@
+"""The best-configuration protocol (SPEC §8) on a results folder's arrays: the error
+floor below which test errors are rounding, the median at the selection episode with
+its bootstrap confidence interval, ties broken by the area under the log error curve
+(``select``), how stable the pick is (``pick_stability``), and the tidy summary rows
+(``summarise``) that ``summary.csv``, the figures and the report read.
+
+Plain NumPy: importing this module does not import JAX (the figures read it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Test errors below ``error_floor`` are rounding of the rewards near the optimum (in
+# float32 the paper grid's C-REPS (50, 2) evaluations below 1e-2 from episode 2,000
+# on lie between −1.7e-9 and 1.2e-6, 1st to 99th percentile): the selection,
+# log-scaled areas and plots clip there, so that configurations at the optimum tie
+# instead of ranking by rounding.
+FLOOR_ULPS = 16  # the floor in units of the dtype's eps times the rewards' scale
+LOG_FLOOR = 1e-9  # the floor when nothing about the dtype or the rewards is known
+
+
+def error_floor(dtype: str, reward_scale: float = 1.0) -> float:
+    """``FLOOR_ULPS`` · eps(dtype) · max(1, reward_scale): the resolution of a test
+    error V(s) − r near the optimum, where r ≈ V(s) (float32 Rastrigin, max |V| = 0.33:
+    1.9e-6)."""
+    return float(FLOOR_ULPS * np.finfo(dtype).eps * max(1.0, reward_scale))
+
+
+N_BOOT = 1000  # bootstrap replicates of the selection's confidence intervals
+BOOT_SEED = 0  # the bootstrap's own seed: summaries are reproducible bit for bit
+
+
+def chosen_index(episodes: np.ndarray, chosen_at: int) -> int:
+    """The last evaluation at or before ``chosen_at`` (7,500 is no multiple of 200)."""
+    return int(np.searchsorted(episodes, chosen_at, side="right")) - 1
+
+
+def log_auc(err: np.ndarray, episodes: np.ndarray, upto: int, floor: float = LOG_FLOOR) -> float:
+    """Area under the log10 median curve over [0, upto], divided by its length: the
+    paper's "stable and fast" (a lower value: lower errors sooner); errors clip at
+    ``floor``."""
+    i = chosen_index(episodes, upto)
+    y = np.log10(np.maximum(np.median(err[:, : i + 1], axis=0), floor))
+    ep = episodes[: i + 1].astype(float)
+    if len(ep) < 2:
+        return float(y[0])
+    return float(np.sum((y[1:] + y[:-1]) * np.diff(ep)) / 2 / (ep[-1] - ep[0]))
+
+
+def select(
+    curves: list[tuple[np.ndarray, np.ndarray]],
+    chosen_at: int,
+    n_boot: int = N_BOOT,
+    rng: np.random.Generator | None = None,
+    floor: float = LOG_FLOOR,
+) -> dict[str, np.ndarray]:
+    """The selection protocol of SPEC §8 over configurations of one method.
+
+    The best median error at ``chosen_at``; every configuration whose 95 % bootstrap
+    CI of that median (runs resampled, the same resample for every configuration:
+    they share seeds) overlaps the best one's is tied; ties go to the smallest
+    ``log_auc`` up to ``chosen_at``.
+
+    Args:
+        curves: per configuration, (test errors [R, T], episodes [T]); the same R runs.
+        chosen_at: the selection episode.
+        n_boot: bootstrap replicates.
+        rng: the bootstrap's generator (default: seeded with ``BOOT_SEED``).
+        floor: errors clip here (``error_floor``): below it they are rounding.
+
+    Returns:
+        ``pick`` (index), ``median``, ``ci_low``, ``ci_high``, ``tied`` [C], ``auc`` [C].
+    """
+    rng = rng if rng is not None else np.random.default_rng(BOOT_SEED)
+    at = np.stack([err[:, chosen_index(ep, chosen_at)] for err, ep in curves])  # [C, R]
+    at = np.maximum(at, floor)
+    median = np.median(at, axis=1)
+    resample = rng.integers(0, at.shape[1], (n_boot, at.shape[1]))
+    boot = np.median(at[:, resample], axis=2)  # [C, B]
+    ci_low, ci_high = np.percentile(boot, [2.5, 97.5], axis=1)
+    best = int(np.argmin(median))
+    tied = ci_low <= ci_high[best]
+    auc = np.array([log_auc(err, ep, chosen_at, floor) for err, ep in curves])
+    pick = int(np.argmin(np.where(tied, auc, np.inf)))
+    return dict(pick=pick, median=median, ci_low=ci_low, ci_high=ci_high, tied=tied, auc=auc)
+
+
+def pick_stability(
+    curves: list[tuple[np.ndarray, np.ndarray]],
+    chosen_at: int,
+    n_outer: int = 200,
+    n_inner: int = 200,
+    seed: int = BOOT_SEED,
+    floor: float = LOG_FLOOR,
+) -> float:
+    """How often ``select`` on runs resampled with replacement picks the configuration
+    it picks on all runs (a bootstrap over runs of the whole protocol)."""
+    rng = np.random.default_rng(seed)
+    pick = select(curves, chosen_at, rng=np.random.default_rng(seed), floor=floor)["pick"]
+    R = curves[0][0].shape[0]
+    wins = 0
+    for _ in range(n_outer):
+        idx = rng.integers(0, R, R)
+        sub = [(e[idx], ep) for e, ep in curves]
+        wins += select(sub, chosen_at, n_inner, rng, floor)["pick"] == pick
+    return wins / n_outer
+
+
+def config_rows(manifest: dict, runs: dict):
+    """Every (method, update_every, grid point): ``(row, errors [R, T], episodes)``."""
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    for (method, ue), arr in runs.items():
+        for g in range(arr["test_error"].shape[0]):
+            row = {"method": method, "update_every": ue}
+            row |= {k: float(arr[k][g]) for k in traced}
+            yield row, arr["test_error"][g], arr["episodes"], g
+
+
+def summarise(manifest: dict, runs: dict) -> list[dict]:
+    """Tidy rows: chosen-at and final quartiles per (method, configuration), the
+    selection's CI, tie and area (``select``), and the pick of each method (``best``).
+    Quartiles count errors below ``manifest["error_floor"]`` as the floor (rounding)."""
+    cfg = manifest["config"]
+    floor = manifest.get("error_floor", LOG_FLOOR)
+    rows, curves = [], []
+    for row, err, ep, _ in config_rows(manifest, runs):
+        i_chosen = chosen_index(ep, cfg["chosen_at"])
+        q = np.percentile(np.maximum(err[:, i_chosen], floor), [25, 50, 75])
+        f = np.percentile(np.maximum(err[:, -1], floor), [25, 50, 75])
+        row |= {
+            "chosen_at": int(ep[i_chosen]),
+            "chosen_q25": q[0],
+            "chosen_median": q[1],
+            "chosen_q75": q[2],
+            "final_episode": int(ep[-1]),
+            "final_q25": f[0],
+            "final_median": f[1],
+            "final_q75": f[2],
+            "n_runs": int(err.shape[0]),
+        }
+        rows.append(row)
+        curves.append((err, ep))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [i for i, r in enumerate(rows) if r["method"] == method]
+        sel = select([curves[i] for i in mine], cfg["chosen_at"], floor=floor)
+        for j, i in enumerate(mine):
+            rows[i] |= {
+                "chosen_ci_low": float(sel["ci_low"][j]),
+                "chosen_ci_high": float(sel["ci_high"][j]),
+                "log_auc": float(sel["auc"][j]),
+                "tied": bool(sel["tied"][j]),
+                "best": j == sel["pick"],
+            }
+    return rows
+
+
+def best_configuration(rows: list[dict], method: str) -> dict:
+    """The row of ``method`` that the selection protocol picks (``select``)."""
+    return next(r for r in rows if r["method"] == method and r["best"])

@@ -1,0 +1,696 @@
+"""Grid sweeps: ``python -m jcps.sweep EXPERIMENT.toml [options]``.
+
+For each method and each ``update_every`` (what changes shapes: one compilation
+each) the sweep runs one jitted, vmapped ``run`` over every (grid point, seed)
+pair at once. Seeds are ``split(key(seed), n_runs)`` at every grid point: common
+random numbers, so configurations are compared on the same randomness. The batch
+of runs is sharded over all local devices (``jax.sharding``). Results go to one
+folder (see ``jcps.experiment.results``), written atomically; ``--resume`` skips finished
+configurations: those whose stored configuration hash is current
+(``jcps.experiment.hashing``). The manifest records the code, packages and host
+(``jcps.experiment.provenance``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from jcps.experiment import config, results
+
+# What a sweep records and resumes by (the code, the machine, the configuration hash)
+# lived here: still importable from here, for the scripts and tests that use them.
+from jcps.experiment.hashing import (  # noqa: F401  (re-exported)
+    _config_hash,
+    config_hash,
+    hash_status,
+    switches,
+    verify_numerics,
+)
+from jcps.experiment.provenance import (  # noqa: F401  (re-exported)
+    git_commit,
+    git_provenance,
+    host_cpu,
+    package_versions,
+    resolve_commit,
+    resolved_git,
+)
+
+
+def compile_workers(n_configs: int) -> int:
+    """Threads that compile configurations ahead: half the cores, at most one each."""
+    return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
+
+
+def check_writable(out: Path) -> None:
+    """Create ``out`` and write a probe file there, or raise ValueError naming it (before
+    anything is compiled: a sweep must not find this out after its first result)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        results.atomic_write_bytes(out / ".write-probe", b"")
+        (out / ".write-probe").unlink()
+    except OSError as err:
+        raise ValueError(f"results folder {out} is not writable: {err}") from None
+
+
+def run_experiment(
+    exp: config.Experiment,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Run every configuration of ``exp`` and write the results folder ``out``.
+
+    Returns:
+        The results folder.
+    """
+    return start_experiment(exp, out, resume)(progress)
+
+
+class _Layout(NamedTuple):
+    """How a sweep's runs are cut into device calls: run i is grid point i // R
+    with seed i % R; chunks of equal shape (one compilation) bound the memory; the
+    padding repeats the last run."""
+
+    G: int  # grid points
+    R: int  # seeds
+    chunk: int  # runs per device call
+    n_chunks: int
+    point_of: np.ndarray  # [padded] grid point of each run
+    seed_of: np.ndarray  # [padded] seed index of each run
+
+    @property
+    def batch(self) -> int:
+        return self.G * self.R
+
+
+def _layout(exp: config.Experiment, n_dev: int) -> _Layout:
+    G, R = len(exp.grid_points), exp.n_runs
+    batch = G * R
+    chunk = min(batch, exp.max_batch) if exp.max_batch > 0 else batch
+    chunk = -(-chunk // n_dev) * n_dev
+    n_chunks = -(-batch // chunk)
+    run_index = np.minimum(np.arange(n_chunks * chunk), batch - 1)
+    return _Layout(G, R, chunk, n_chunks, run_index // R, run_index % R)
+
+
+def _inputs(exp: config.Experiment, lay: _Layout, sharding) -> list:
+    """The (hyper, key data) of every chunk, as arrays sharded over the devices."""
+    import jax
+
+    from jcps.engine import schema
+
+    dtype = np.dtype(exp.dtype)
+    points = exp.grid_points
+    flat = {
+        name: np.asarray([p.get(name, exp.hyper.get(name, default)) for p in points], dtype)[
+            lay.point_of
+        ]
+        for name, default in schema.flat_hyper(schema.make_hyper()).items()
+    }
+    hyper = schema.make_hyper(**flat)
+    # Common random numbers: the same R seed keys at every grid point. Keys travel as
+    # raw data so that every process can hand over its own shard (multi-process runs).
+    key_data = jax.random.key_data(jax.random.split(jax.random.key(exp.seed), lay.R))
+    keys = np.asarray(key_data)[lay.seed_of]
+
+    def global_array(x):  # each process supplies the shards of its own devices
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    c = lay.chunk
+    return [
+        (
+            jax.tree.map(lambda x, i=i: global_array(x[i * c : (i + 1) * c]), hyper),
+            global_array(keys[i * c : (i + 1) * c]),
+        )
+        for i in range(lay.n_chunks)
+    ]
+
+
+def _new_manifest(exp, env, devices, sw: dict) -> dict:
+    import jax
+
+    from jcps.core.pubsve import sor_native
+
+    git = git_provenance()
+    return {
+        "config": exp.resolved(),
+        "git_commit": git_commit(git),
+        "git": git,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        # PUBSVE's "xla" loop as jcps.core.pubsve.sor_native's kernel (provenance: the same arrays)
+        "pubsve_native": sor_native.enabled(),
+        "versions": package_versions(),
+        "device": {
+            "platform": devices[0].platform,
+            "kind": devices[0].device_kind,
+            "count": len(devices),
+            "processes": jax.process_count(),
+            "host": platform.node(),
+            "cpu": host_cpu(),
+        },
+        "switches": sw,  # the numerical switches this sweep resolved (hashing.switches)
+        # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
+        "env_params": {
+            k: v
+            for k, v in (env.params if isinstance(env.params, dict) else {}).items()
+            if isinstance(v, str | int | float | bool)
+        },
+        "configurations": {},
+    }
+
+
+def _earlier(manifest: dict, path: Path, resume: bool) -> dict:
+    """Carry an earlier manifest's configuration entries into ``manifest``."""
+    earlier = {}
+    if resume and path.exists():
+        try:
+            earlier = results.load_json(path)
+        except (OSError, ValueError) as err:  # cut short or corrupted: rebuild it
+            warnings.warn(
+                f"{path} is unreadable ({err}); rebuilding it from the configuration files",
+                stacklevel=3,
+            )
+    if earlier:
+        manifest["configurations"] = earlier.get("configurations", {})
+        if "last_sweep" in earlier:  # kept until a sweep here runs something
+            manifest["last_sweep"] = earlier["last_sweep"]
+        for entry in manifest["configurations"].values():  # written before it was recorded
+            entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
+    return earlier
+
+
+def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: int, backend: str):
+    """The configurations still to run, as (method, ue, file name, hash, path)."""
+    todo = []
+    for method, ue in ((m, ue) for m in exp.methods for ue in exp.update_every):
+        name = results.config_file(method, ue)
+        sw = switches(exp, backend, method)
+        digest = _config_hash(exp, method, ue, n_dev, sw)
+        path = out / name
+        if resume and path.exists():
+            try:
+                stored = results.load_npz(path)
+            except Exception as err:  # a truncated or corrupted file: compute it again
+                warnings.warn(f"{path} is unreadable ({err}); recomputing it", stacklevel=3)
+                stored = {}
+            entry = manifest["configurations"].get(name, {})
+            if "manifest_entry" in stored and (
+                entry.get("config_hash") != str(stored.get("config_hash")) or entry.get("stale")
+            ):
+                # killed between the file and the manifest (or the entry is an older
+                # file's): the file carries its own entry
+                entry = json.loads(str(stored["manifest_entry"]))
+            stored_hash = str(stored.get("config_hash"))
+            status, sw_then = hash_status(exp, method, ue, stored_hash, n_dev, sw, entry)
+            if status:
+                manifest["configurations"][name] = entry | {
+                    "switches": sw_then,
+                    "hash_scheme": 2 if status == "current" else 1,
+                }
+                continue
+            stored_devices = entry.get("device_count", earlier.get("device", {}).get("count", 1))
+            if (
+                n_dev > 1
+                and stored_devices == 1
+                and hash_status(exp, method, ue, stored_hash, 1, sw, entry)[0]
+            ):
+                raise ValueError(
+                    f"{path} was computed on 1 device and this sweep runs on {n_dev}: "
+                    "float32 runs differ between shard shapes, so resuming would mix "
+                    "them; use another --out, or delete the file to recompute it"
+                )
+        todo.append((method, ue, name, digest, path))
+    return todo
+
+
+def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int) -> Callable:
+    """``compile_config(method, ue) -> (static, compiled, seconds)`` (thread-safe)."""
+    import jax
+    from jax.sharding import PartitionSpec
+
+    from jcps.engine import runner
+
+    def compile_config(method, ue):
+        static = exp.static(method, ue, sw)
+        run_one = runner.make_run(static, env)
+
+        def run_kept(hyper, key_data):  # only what is saved leaves
+            state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
+            return state.method.policy, metrics
+
+        batched = jax.vmap(run_kept)
+        if n_dev > 1:  # each device runs its own runs: nothing for the partitioner to guess
+            # (a Pallas kernel, such as PUBSVE's SOR on GPUs, has no partitioning rule)
+            batched = jax.shard_map(
+                batched,
+                mesh=mesh,
+                in_specs=PartitionSpec("runs"),
+                out_specs=PartitionSpec("runs"),
+                check_vma=False,
+            )
+        t = time.perf_counter()
+        # x64 is thread-local: a float64 experiment compiles in float64 without turning
+        # the other experiments of the process (``jcps.paper.reproduce``) into float64.
+        with jax.enable_x64(exp.dtype == "float64"):
+            compiled = jax.jit(batched).lower(*first_chunk).compile()
+        return static, compiled, time.perf_counter() - t
+
+    return compile_config
+
+
+def start_experiment(
+    exp: config.Experiment,
+    out: str | Path,
+    resume: bool = False,
+    pool: ThreadPoolExecutor | None = None,
+) -> Callable[..., Path]:
+    """Set up ``exp`` and submit its compilations to ``pool``; run nothing yet.
+
+    Returns ``finish(progress=True)``, which runs the configurations as their
+    compilations complete, writes the results folder and returns it. Starting
+    several experiments before finishing the first overlaps the later ones'
+    compilation with the earlier ones' runs (``jcps.paper.reproduce`` does); results do
+    not depend on it. Without a pool the experiment gets its own.
+    """
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    from jcps import envs
+
+    out = Path(out)
+    if jax.process_index() == 0:  # one process writes (several may share the folder)
+        check_writable(out)
+        for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
+            stale.unlink(missing_ok=True)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+    backend = jax.default_backend()
+    sw = switches(exp, backend)
+    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
+    env = envs.make(exp.env, **(exp.env_kwargs | env_switches))
+    devices = jax.devices()
+    n_dev = len(devices)
+    n_local = len(jax.local_devices())  # one CPU device per process (distributed) is fine
+    if devices[0].platform == "cpu" and n_local > 1:
+        import jaxlib
+
+        warnings.warn(
+            f"{n_local} CPU devices in this process (--xla_force_host_platform_device_count?): "
+            "with jaxlib 0.10.2 the runs' bench-sized programs were seen to hang when they "
+            "ran on two CPU devices at once (docs/decisions.md, 'Speed'; other versions "
+            f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
+            stacklevel=2,
+        )
+    lay = _layout(exp, n_dev)
+    mesh = Mesh(np.array(devices), ("runs",))
+    with jax.enable_x64(exp.dtype == "float64"):
+        chunks = _inputs(exp, lay, NamedSharding(mesh, PartitionSpec("runs")))
+    manifest = _new_manifest(exp, env, devices, sw)
+    earlier = _earlier(manifest, out / "manifest.json", resume)
+    todo = _todo(exp, out, manifest, earlier, resume, n_dev, backend)
+    n_skipped = len(exp.methods) * len(exp.update_every) - len(todo)
+
+    # XLA compiles outside the GIL: every configuration is compiled ahead, in
+    # parallel, while the earlier ones run; results do not depend on it.
+    own_pool = pool is None
+    if own_pool:
+        pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
+    compile_config = _compiler(exp, env, sw, chunks[0], mesh, n_dev)
+    futures = [pool.submit(compile_config, m, ue) for m, ue, *_ in todo]
+    sweep = _Sweep(exp, env, out, manifest, todo, futures, chunks, lay, devices, n_skipped)
+
+    def finish(progress: bool = True) -> Path:
+        try:
+            return sweep.finish(progress)
+        finally:
+            if own_pool:
+                pool.shutdown(wait=False, cancel_futures=True)
+
+    return finish
+
+
+def _fetch(tree):
+    import jax
+
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+class _Sweep(NamedTuple):
+    """A started experiment: what ``finish`` runs and writes."""
+
+    exp: config.Experiment
+    env: Any
+    out: Path
+    manifest: dict
+    todo: list
+    futures: list
+    chunks: list
+    lay: _Layout
+    devices: list
+    n_skipped: int
+
+    @property
+    def writer(self) -> bool:
+        import jax
+
+        return jax.process_index() == 0  # one process writes; all compute
+
+    def finish(self, progress: bool) -> Path:
+        """Run every compiled configuration as it comes, write it, then the folder."""
+        from tqdm.auto import tqdm
+
+        t_sweep = time.perf_counter()
+        show = progress and self.writer
+        bar = tqdm(
+            total=len(self.todo) + self.n_skipped,
+            initial=self.n_skipped,
+            desc=self.exp.name,
+            unit="config",
+            disable=not show,
+            file=sys.stderr,
+        )
+        for item, future in zip(self.todo, self.futures, strict=True):
+            bar.set_postfix_str(f"{item[2]}: compiling")
+            t0 = time.perf_counter()
+            try:
+                static, compiled, t_compile = future.result()
+            except BaseException:  # a failed compile or a Ctrl-C: drop the queued ones
+                for f in self.futures:
+                    f.cancel()
+                raise
+            eps = self.run_config(
+                item, static, compiled, (t0, time.perf_counter(), t_compile), show, bar
+            )
+            bar.set_postfix_str(f"{item[2]}: {eps:,.0f} episodes/s")
+            bar.update()
+        bar.close()
+        if self.todo:
+            self.manifest["last_sweep"] = {  # this invocation's wall time, compilation included
+                "configurations": [name for _, _, name, _, _ in self.todo],
+                "wall_time_s": time.perf_counter() - t_sweep,
+            }
+        if self.writer:
+            t_folder = time.perf_counter()
+            self.write_folder(progress)
+            if self.todo:  # the folder's figure data and summary, after the runs
+                self.manifest["last_sweep"]["write_folder_s"] = time.perf_counter() - t_folder
+                results.save_json(self.out / "manifest.json", self.manifest)
+        return self.out
+
+    def run_config(self, item, static, compiled, times, show: bool, bar) -> float:
+        """Run one configuration's chunks, write its file and manifest entry."""
+        import jax
+        from tqdm.auto import tqdm
+
+        from jcps.engine import runner
+
+        method, ue, name, digest, path = item
+        t0, t1, t_compile = times
+        lay = self.lay
+        bar.set_postfix_str(f"{name}: {lay.batch} runs x {static.n_episodes} episodes")
+        # The configuration's own bar: one step per chunk of runs, with its ETA.
+        inner = tqdm(
+            self.chunks,
+            desc=f"  {name}",
+            unit="chunk",
+            leave=False,
+            disable=not show or lay.n_chunks == 1,
+            file=sys.stderr,
+        )
+        outs = [_fetch(compiled(h, k)) for h, k in inner]
+        final_policy, metrics = jax_concat(outs)
+        t2 = time.perf_counter()
+
+        def grid_shape(x):
+            x = np.asarray(x)[: lay.batch]
+            return x.reshape((lay.G, lay.R, *x.shape[1:]))
+
+        arrays = {k: grid_shape(v) for k, v in runner.flat_metrics(metrics).items()}
+        arrays |= {
+            "W": grid_shape(final_policy.W),
+            "Sigma": grid_shape(final_policy.Sigma),
+            "episodes": runner.episodes_at(static),
+            "config_hash": np.array(digest),
+        }
+        points = self.exp.grid_points
+        arrays |= {k: np.asarray([p[k] for p in points], dtype=float) for k in self.exp.grid}
+        n_eps = lay.batch * static.n_episodes
+        entry = {
+            "method": method,
+            "update_every": ue,
+            "device": self.devices[0].device_kind,
+            "device_count": len(self.devices),
+            # where this file was computed (a resumed folder mixes sweeps and hosts)
+            "git_commit": self.manifest["git_commit"],
+            "host": self.manifest["device"]["host"],
+            "cpu": self.manifest["device"]["cpu"],
+            "compile_time_s": t_compile,  # its own compilation (in parallel with others)
+            "compile_wait_s": t1 - t0,  # what the sweep waited for it
+            "run_time_s": t2 - t1,
+            "episodes_per_s": n_eps / (t2 - t1),
+            "n_runs_total": lay.batch,
+            **_memory(compiled, jax.local_devices()[0]),
+            "numerics": runner.numerics(static),  # solver versions (methods.*.numerics)
+            "switches": switches(self.exp, self.devices[0].platform, method),
+            "hash_scheme": 2,
+            "config_hash": digest,
+        }
+        # After the run: the arrays and XLA's memory analysis; with write_time_s (the
+        # .npz) most of what the sweep spends between runs (the manifest's write is not
+        # timed).
+        entry["prepare_time_s"] = time.perf_counter() - t2
+        # The file carries its own manifest entry: a kill between the two writes
+        # loses nothing but write_time_s (resume takes the entry back from the file).
+        arrays["manifest_entry"] = np.array(json.dumps(entry))
+        t3 = time.perf_counter()
+        if self.writer:
+            results.save_npz(path, **arrays)
+        # Known only after the file is written: in manifest.json, not in the file's copy.
+        entry = entry | {"write_time_s": time.perf_counter() - t3}
+        self.manifest["configurations"][name] = entry
+        if self.writer:
+            results.save_json(self.out / "manifest.json", self.manifest)
+        return n_eps / (t2 - t1)
+
+    def write_folder(self, progress: bool) -> None:
+        """The test grid, the benchmark's figure data, the manifest and the summary."""
+        out, env = self.out, self.env
+        results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
+        if env.figure_data is not None:
+            for stem, arrays in env.figure_data().items():
+                results.save_npz(out / f"{stem}.npz", **arrays)
+        results.save_json(out / "manifest.json", self.manifest)
+        manifest, runs = results.load_runs(out)
+        rows = results.summarise(manifest, runs)
+        results.save_csv(out / "summary.csv", rows)
+        if progress:
+            print_summary(manifest, rows)
+
+
+def _memory(compiled, device) -> dict:
+    """What XLA planned for one chunk (its buffers: arguments, outputs, temporaries),
+    and the device's peak bytes in use so far in this process (GPUs only; compiled
+    configurations that ran before count too)."""
+    out = {}
+    try:
+        m = compiled.memory_analysis()
+        out["memory_planned_bytes"] = int(
+            m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+        )
+    except Exception:  # not every backend reports it
+        pass
+    peak = peak_bytes_in_use(device)
+    if peak is not None:
+        out["peak_bytes_in_use"] = peak
+    return out
+
+
+def peak_bytes_in_use(device) -> int | None:
+    """The device's peak bytes in use so far in this process; None where it does not
+    report (CPUs; another process's device in multi-process sweeps)."""
+    try:
+        stats = device.memory_stats() or {}
+    except Exception:
+        return None
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else int(peak)
+
+
+def jax_concat(outs: list):
+    """The chunks' (policy, metrics) trees joined along the run axis."""
+    import jax
+
+    return jax.tree.map(lambda *x: np.concatenate(x), *outs)
+
+
+def print_summary(manifest: dict, rows: list[dict]) -> None:
+    """The best configuration per method, with quartiles and throughput."""
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    print(
+        f"\n{manifest['config']['name']}: best configuration per method (chosen at "
+        f"episode {manifest['config']['chosen_at']})"
+    )
+    head = f"{'method':8} {'update_every':>12} " + " ".join(f"{k:>8}" for k in traced)
+    print(head + f" {'median@chosen':>14} {'final q25/median/q75':>26} {'episodes/s':>12}")
+    for method in manifest["config"]["methods"]:
+        best = [r for r in rows if r["method"] == method and r["best"]]
+        if not best:
+            continue
+        r = best[0]
+        conf = manifest["configurations"].get(results.config_file(method, r["update_every"]), {})
+        quart = f"{r['final_q25']:.3g}/{r['final_median']:.3g}/{r['final_q75']:.3g}"
+        print(
+            f"{method:8} {r['update_every']:>12} "
+            + " ".join(f"{r[k]:>8.3g}" for k in traced)
+            + f" {r['chosen_median']:>14.4g} {quart:>26} {conf.get('episodes_per_s', 0):>12,.0f}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m jcps.sweep",
+        description="Run the grid search of an experiment file (vmapped over seeds and "
+        "traced hyperparameters, one compilation per shape) and write a results folder.",
+    )
+    parser.add_argument("experiment", help="the experiment's TOML file")
+    parser.add_argument("--profile", help="a [profile.X] table of the file (quick, paper, ...)")
+    parser.add_argument("--runs", type=int, help="override [experiment] n_runs")
+    parser.add_argument("--episodes", type=int, help="override [experiment] n_episodes")
+    parser.add_argument("--chosen-at", type=int, help="override [experiment] chosen_at")
+    parser.add_argument("--out", help="results folder (default results/<name>)")
+    parser.add_argument("--resume", action="store_true", help="skip finished configurations")
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="run nothing: mark each configuration of --out as matching the current "
+        "solvers (its config_hash) or stale, in its manifest",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    parser.add_argument(
+        "--pubsve-impl",
+        choices=("xla", "pallas"),
+        help="PUBSVE's SOR implementation (default: the Pallas kernel on GPUs, the XLA "
+        "loop elsewhere); recorded in the manifest and the configuration hash",
+    )
+    parser.add_argument(
+        "--distributed",
+        action="store_true",
+        help="initialise jax.distributed: shard the runs over the devices of several "
+        "processes/hosts (under Slurm or Open MPI the arguments below are detected)",
+    )
+    parser.add_argument("--coordinator", help="host:port of process 0 (with --distributed)")
+    parser.add_argument("--num-processes", type=int, help="processes in all (with --distributed)")
+    parser.add_argument("--process-id", type=int, help="this process's index (with --distributed)")
+    args = parser.parse_args(argv)
+    try:
+        exp = config.load(
+            args.experiment,
+            profile=args.profile,
+            n_runs=args.runs,
+            n_episodes=args.episodes,
+            chosen_at=args.chosen_at,
+        )
+    except config.ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.pubsve_impl:
+        exp = exp.with_algorithm(pubsve_impl=args.pubsve_impl)
+    out = Path(args.out) if args.out else Path("results") / exp.name
+    if args.distributed:
+        import jax
+
+        # CPU processes need a collectives backend; GPUs use NCCL regardless.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(
+            coordinator_address=args.coordinator,
+            num_processes=args.num_processes,
+            process_id=args.process_id,
+        )
+    if args.verify:
+        for name, ok in verify_numerics(exp, out).items():
+            print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
+        git = results.load_json(Path(out) / "manifest.json").get("git", {})
+        if "recorded" in git:
+            print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
+        return 0
+    message = f"\ninterrupted: finished configurations are in {out} (--resume)"
+    restore = _exit_on_ctrl_c(message)
+    try:
+        run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        _interrupted(message)
+    finally:
+        restore()
+    return 0
+
+
+_INTERRUPTED = threading.Lock()
+
+
+def _interrupted(message: str):
+    # Compilations still running in the pool's threads would keep the process
+    # alive until they finish; every finished configuration is already on disk.
+    # Once: the watcher and KeyboardInterrupt can both get here.
+    with _INTERRUPTED:
+        print(message, file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(130)
+
+
+def _exit_on_ctrl_c(message: str) -> Callable[[], None]:
+    """Ctrl-C ends the sweep at once, also while the main thread waits inside XLA (a
+    run's chunk, a compilation), where Python's KeyboardInterrupt waits until the call
+    returns: the C-level signal handler writes to a wake-up pipe, and a thread that
+    reads it exits the process (130). Returns what undoes it (the earlier wake-up fd
+    back, the pipe closed, the thread ended). Main thread only; elsewhere, or where
+    the platform has no such pipe, a no-op."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        old = signal.set_wakeup_fd(w)
+    except ValueError:  # e.g. Windows, which wants a socket
+        os.close(r)
+        os.close(w)
+        return lambda: None
+
+    def watch():
+        while data := os.read(r, 64):  # empty: the pipe was closed, stop watching
+            if signal.SIGINT in data:
+                _interrupted(message)
+        os.close(r)
+
+    threading.Thread(target=watch, name="ctrl-c", daemon=True).start()
+
+    def restore():
+        signal.set_wakeup_fd(old)
+        os.close(w)
+
+    return restore
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""Fig. 5's claims, on the catapult with active context selection: ``active_comparison``
+(active against round robin, one results folder) and the three claims of §5."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from jcps.experiment import results
+from jcps.paper.stats import REGIONS, fmt_p, region_errors, wilcoxon, window_mean
+from jcps.paper.verdicts import claim, not_tested, verdict_better, verdict_equal, verdict_hill
+
+
+def active_comparison(folder: Path) -> dict | None:
+    """Fig. 5's statistics for one results folder (active vs round robin)."""
+    if not (folder / "manifest.json").exists():
+        return None
+    manifest, runs = results.load_runs(folder)
+    act = next((v for (m, _), v in runs.items() if m.endswith("+active")), None)
+    rr = next((v for (m, _), v in runs.items() if m.endswith("+round_robin")), None)
+    if act is None or rr is None:
+        return None
+    out = {"n": int(act["test_error"].shape[1]), "points": []}
+    traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
+    for g in range(act["test_error"].shape[0]):
+        ea, er, ep = act["test_error"][g], rr["test_error"][g], act["episodes"]
+        early = results.chosen_index(ep, 1000)
+        point = {k: float(act[k][g]) for k in traced}
+        point["early"] = (float(ea[:, early].mean()), float(er[:, early].mean()))
+        point["early_p"] = wilcoxon(ea[:, early], er[:, early])
+        point["early_episode"] = int(ep[early])
+        point["final"] = (float(ea[:, -1].mean()), float(er[:, -1].mean()))
+        point["final_se"] = (
+            float(ea[:, -1].std(ddof=1) / np.sqrt(len(ea))),
+            float(er[:, -1].std(ddof=1) / np.sqrt(len(er))),
+        )
+        point["final_p"] = wilcoxon(ea[:, -1], er[:, -1])
+        point["final_diff"] = float(np.median(ea[:, -1] - er[:, -1]))
+        wa, wr = window_mean(ea, ep), window_mean(er, ep)
+        point["last_2000"] = (float(wa.mean()), float(wr.mean()))
+        point["last_2000_p"] = wilcoxon(wa, wr)
+        sub = {k: v[g : g + 1] for k, v in act.items() if k == "final_context_errors"}
+        reg_a = region_errors(folder, sub)
+        reg_r = region_errors(
+            folder, {"final_context_errors": rr["final_context_errors"][g : g + 1]}
+        )
+        # "primarily behind the hill": the gain inside [5, 7] against the gain outside
+        s_ctx = results.load_npz(folder / "test_contexts.npz")["s"][:, 0]
+        hill = (s_ctx >= 5) & (s_ctx <= 7)
+        fa, fr = act["final_context_errors"][g], rr["final_context_errors"][g]
+        gain_in = fr[:, hill].mean(1) - fa[:, hill].mean(1)
+        gain_out = fr[:, ~hill].mean(1) - fa[:, ~hill].mean(1)
+        point["hill_diff"] = float(np.median(-gain_in))
+        point["primarily"] = (float(np.median(gain_in - gain_out)), wilcoxon(gain_in, gain_out))
+        point["regions"] = {
+            name: (
+                float(reg_a[name].mean()),
+                float(reg_r[name].mean()),
+                wilcoxon(reg_a[name], reg_r[name]),
+            )
+            for name in REGIONS
+        }
+        if "rho_positive" in act:
+            rho = act["rho_positive"][g].mean(axis=0)  # [U]
+            point["rho_positive"] = [float(v) for v in rho[:5]] + [float(rho[2:].mean())]
+            counts = act["arm_counts"][g].sum(axis=(0, 1))  # [K]
+            point["arm_share"] = (counts / counts.sum()).tolist()
+        out["points"].append(point)
+    out["provenance"] = results.provenance(manifest)
+    return out
+
+
+def fig5_claims(root: Path, studies: Path | None) -> list[dict]:
+    words = {
+        "early": "initially, both approaches perform about equal (§5)",
+        "long": "in the long run, active context selection learns slightly better policies",
+        "hill": "these policies are better primarily in the more difficult contexts "
+        "behind the hill (s ∈ [5, 7])",
+    }
+    comp = active_comparison(root / "catapult_active")
+    if comp is None:
+        return [
+            not_tested("Fig. 5", f"fig5_{k}", w, "no catapult_active results")
+            for k, w in words.items()
+        ]
+    pt, n = comp["points"][0], comp["n"]
+    cfg = "C-REPS (update every 200, ε = 2), D-UCB (γ = 0.99, B = 10, ξ = 1e-4) vs round robin"
+    hill = pt["regions"]["[5, 7]"]
+    return [
+        claim(
+            "Fig. 5",
+            "fig5_early",
+            words["early"],
+            f"mean error at {pt['early_episode']:,} episodes: active {pt['early'][0]:.3f}, "
+            f"round robin {pt['early'][1]:.3f}",
+            f"Wilcoxon {fmt_p(pt['early_p'])}",
+            n,
+            cfg,
+            "catapult_active",
+            verdict_equal(pt["early_p"]),
+            verdict_equal.__doc__,
+            pairs=n,
+        ),
+        claim(
+            "Fig. 5",
+            "fig5_long",
+            words["long"],
+            f"final mean error active {pt['final'][0]:.3f} ± {pt['final_se'][0]:.3f}, round "
+            f"robin {pt['final'][1]:.3f} ± {pt['final_se'][1]:.3f}; last 2,000 episodes "
+            f"{pt['last_2000'][0]:.3f} vs {pt['last_2000'][1]:.3f} ({fmt_p(pt['last_2000_p'])})",
+            f"Wilcoxon {fmt_p(pt['final_p'])}",
+            n,
+            cfg,
+            "catapult_active",
+            verdict_better(pt["final_p"], pt["final_diff"]),
+            verdict_better.__doc__,
+            pairs=n,
+        ),
+        claim(
+            "Fig. 5",
+            "fig5_hill",
+            words["hill"],
+            f"final error over s ∈ [5, 7]: active {hill[0]:.3f}, round robin {hill[1]:.3f}; "
+            + ", ".join(
+                f"{k}: {v[0]:.3f} vs {v[1]:.3f} ({fmt_p(v[2])})"
+                for k, v in pt["regions"].items()
+                if k != "[5, 7]"
+            ),
+            f"Wilcoxon {fmt_p(hill[2])}; primarily there: the gain inside [5, 7] minus "
+            f"the gain outside, median {pt['primarily'][0]:.3f} ({fmt_p(pt['primarily'][1])})",
+            n,
+            cfg,
+            "catapult_active",
+            verdict_hill(hill[2], pt["hill_diff"], *pt["primarily"]),
+            verdict_hill.__doc__,
+            pairs=n,
+        ),
+    ]

@@ -1,0 +1,435 @@
+"""The reproduction report: every claim of the paper, tested on the stored results.
+
+``python -m jcps.report RESULTS_DIR`` reads the results folders of one profile
+(``rastrigin``, ``catapult``, ``arm``, ``catapult_active``, ``pubsve_toy`` and, where
+present, the studies in ``RESULTS_DIR/studies``) and writes ``RESULTS_DIR/report.md``
+and ``RESULTS_DIR/report.json``: one row per claim of the paper with the paper's
+words, the statistic, its test (p-value or bootstrap fraction, n), the configuration,
+the data's provenance and a verdict. No number of the report is typed by hand.
+
+Tests are paired wherever the compared runs share seeds (every configuration of a
+sweep uses the same seed keys): Wilcoxon's signed-rank test, two-sided, p < 0.05.
+A p-value at or above 0.05 is reported as "no detectable difference", whatever the
+direction of the means.
+
+This module assembles the report (``build``: plain data, written as JSON; ``markdown``)
+and holds its command (``main``). The parts, each importing only those listed before it:
+
+- ``results_folder``: ``Experiment``, one results folder and its selection's picks;
+- ``stats``: the statistics (paired tests, bootstraps, per-run effects, Fig. 3(b)'s
+  Wilcoxon tables) and how numbers are printed;
+- ``verdicts``: the verdict words, one claim row (``claim``) and every verdict rule of
+  Figs. 1-5 (each ``verdict_*`` function says its rule);
+- ``claims_grid`` (claims of every grid: faster, best configuration), then
+  ``claims_fig1`` ... ``claims_fig5``: the claims of each figure;
+- ``studies``: the tables of the studies; ``report_outlook`` and ``report_selection``:
+  the outlook sections (C-CMA-ES; continuous context selection), claims and tables.
+
+Its names (``run_log_auc``, ``wilcoxon_tables``, ``fig3_claims``, ...) are importable
+from here as before. Plain NumPy and SciPy: the report never imports JAX, and takes
+seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from jcps.experiment import results
+from jcps.paper import report_outlook, report_selection
+from jcps.paper.claims_fig1 import fig1_claims
+from jcps.paper.claims_fig2 import (
+    divergence_claim,
+    divergence_summary,
+    divergence_table,
+    fig2_claims,
+)
+from jcps.paper.claims_fig3 import fig3_claims, replicate_marks
+from jcps.paper.claims_fig4 import fig4_claims
+from jcps.paper.claims_fig5 import active_comparison, fig5_claims
+from jcps.paper.claims_grid import PAPER_BEST, best_claims, faster_claim
+from jcps.paper.results_folder import Experiment
+from jcps.paper.stats import (
+    ALPHA,
+    CONVERGED,
+    DIVERGED,
+    LAST_WINDOW,
+    REGIONS,
+    diverged,
+    first_below,
+    fmt,
+    fmt_p,
+    holm_worse,
+    mark,
+    marks,
+    region_errors,
+    run_log_auc,
+    wilcoxon,
+    wilcoxon_tables,
+    window_mean,
+)
+from jcps.paper.studies import (
+    FIG5_STUDIES,
+    arm_study_rows,
+    fig5_round_robin_note,
+    fig5_study_rows,
+    ridge_study_rows,
+)
+from jcps.paper.verdicts import (
+    MIN_PAIRS,
+    NOT_REPRODUCED,
+    NOT_TESTED,
+    PARTLY,
+    REPRODUCED,
+    claim,
+    not_tested,
+)
+
+__all__ = [
+    "ALPHA",
+    "CONVERGED",
+    "DIVERGED",
+    "FIG5_STUDIES",
+    "LAST_WINDOW",
+    "MIN_PAIRS",
+    "NOT_REPRODUCED",
+    "NOT_TESTED",
+    "PAPER_BEST",
+    "PARTLY",
+    "REGIONS",
+    "REPRODUCED",
+    "Experiment",
+    "active_comparison",
+    "arm_study_rows",
+    "best_claims",
+    "build",
+    "claim",
+    "diverged",
+    "divergence_claim",
+    "divergence_summary",
+    "divergence_table",
+    "faster_claim",
+    "fig1_claims",
+    "fig2_claims",
+    "fig3_claims",
+    "fig4_claims",
+    "fig5_claims",
+    "fig5_study_rows",
+    "first_below",
+    "fmt",
+    "fmt_p",
+    "holm_worse",
+    "main",
+    "mark",
+    "markdown",
+    "marks",
+    "not_tested",
+    "region_errors",
+    "replicate_marks",
+    "ridge_study_rows",
+    "run_log_auc",
+    "wilcoxon",
+    "wilcoxon_tables",
+    "window_mean",
+    "write",
+]
+
+
+# --- the report as data ---------------------------------------------------------------
+
+
+def build(root: Path, studies: Path | None = None) -> dict:
+    """Every claim, table and provenance of one results root, as plain data."""
+    root = Path(root)
+    if studies is None and (root / "studies").is_dir():
+        studies = root / "studies"
+    claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root, studies)
+    claims += fig4_claims(root) + fig5_claims(root, studies)
+    claims += report_outlook.claims(root) + report_selection.claims(root)
+    sources = {}
+    outlook = [f"{env}_cmaes" for env in report_outlook.ENVS] + list(report_selection.FOLDERS)
+    for name in ("rastrigin", "catapult", "arm", "catapult_active", *outlook):
+        if (root / name / "manifest.json").exists():
+            sources[name] = results.provenance(results.load_json(root / name / "manifest.json"))
+    if studies is not None:
+        for f in sorted(studies.glob("*/manifest.json")):
+            sources[f"studies/{f.parent.name}"] = results.provenance(results.load_json(f))
+    tables = {}
+    if (root / "catapult" / "manifest.json").exists():
+        tables["catapult_wilcoxon"] = wilcoxon_tables(Experiment(root / "catapult"))
+    if (root / "rastrigin" / "manifest.json").exists():
+        tables["rastrigin_divergence"] = divergence_table(Experiment(root / "rastrigin"))
+    for name in ("rastrigin", "catapult", "arm"):
+        if (root / name / "manifest.json").exists():
+            tables[f"{name}_selection"] = Experiment(root / name).rows
+    tables["fig5_studies"] = fig5_study_rows(root, studies)
+    tables["catapult_ridge"] = ridge_study_rows(studies)
+    tables["arm_sigma"] = arm_study_rows(studies)
+    tables["outlook"] = report_outlook.tables(root)
+    tables["continuous_selection"] = report_selection.tables(root)
+    return {"root": str(root), "claims": claims, "sources": sources, "tables": tables}
+
+
+# --- the report as Markdown -----------------------------------------------------------
+
+
+def _md_table(header: list[str], rows: list[list]) -> list[str]:
+    esc = lambda x: str(x).replace("|", "\\|").replace("\n", " ")  # noqa: E731
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+
+
+def markdown(rep: dict) -> str:
+    """The report as Markdown: the claim table first, then the evidence."""
+    return "\n".join(_md_claims(rep) + _md_tables(rep["tables"])) + "\n"
+
+
+def _md_claims(rep: dict) -> list[str]:
+    """The claim table, the rules and the provenance."""
+    lines = [
+        f"# Reproduction report: {rep['root']}",
+        "",
+        "Generated by `python -m jcps.report` from the stored arrays; every number below is "
+        "computed, none typed. Tests are paired (the runs of a sweep share seeds): "
+        "Wilcoxon signed-rank, two-sided, p < 0.05; p ≥ 0.05 is no detectable difference. "
+        "Each verdict's rule is in the section below the table and in `jcps/report.py`.",
+        "",
+        "## Claims",
+        "",
+    ]
+    lines += _md_table(
+        ["figure", "claim (the paper's words)", "statistic", "test", "n", "verdict"],
+        [
+            [
+                f'<a id="{c["id"]}"></a>{c["figure"]}',
+                c["paper"],
+                c["statistic"],
+                c["test"],
+                c["n"],
+                f"**{c['verdict']}**",
+            ]
+            for c in rep["claims"]
+        ],
+    )
+    lines += ["", "## Configurations and rules", ""]
+    lines += _md_table(
+        ["id", "configuration", "source", "rule"],
+        [
+            [c["id"], c["configuration"], c["source"], " ".join(c["rule"].split())]
+            for c in rep["claims"]
+        ],
+    )
+    lines += ["", "## Provenance", ""]
+    lines += _md_table(
+        ["results", "where they come from"],
+        [[k, results.provenance_line(v)] for k, v in rep["sources"].items()],
+    )
+    return lines
+
+
+def _md_tables(t: dict) -> list[str]:
+    """The evidence tables that the report has."""
+    out = _md_wilcoxon(t) + _md_selection(t) + _md_fig5(t) + _md_studies(t)
+    out += report_outlook.markdown(t.get("outlook", {}))
+    return out + report_selection.markdown(t.get("continuous_selection", {}))
+
+
+def _md_wilcoxon(t: dict) -> list[str]:
+    lines = []
+    if "catapult_wilcoxon" in t:
+        lines += ["", "## Fig. 3(b): the Wilcoxon tables (aC-REPS vs C-REPS)", ""]
+        for name, table in t["catapult_wilcoxon"].items():
+            ues = sorted({r["update_every"] for r in table})
+            lines.append(
+                f"**{name}**: "
+                + "; ".join(
+                    f"update every {ue}: `{marks([r for r in table if r['update_every'] == ue])}`"
+                    for ue in ues
+                )
+                + " (ε ascending)"
+            )
+            lines.append("")
+    return lines
+
+
+def _md_selection(t: dict) -> list[str]:
+    lines = []
+    for name in ("rastrigin", "catapult", "arm"):
+        rows = t.get(f"{name}_selection")
+        if not rows:
+            continue
+        lines += ["", f"## {name}: the selection protocol", ""]
+        lines += _md_table(
+            [
+                "method",
+                "update_every",
+                "ε",
+                "episode",
+                "median",
+                "95 % CI",
+                "log-area",
+                "tied",
+                "pick",
+            ],
+            [
+                [
+                    r["method"],
+                    r["update_every"],
+                    fmt(r.get("epsilon")),
+                    f"{r['chosen_at']:,}",
+                    fmt(r["chosen_median"]),
+                    f"[{fmt(r['chosen_ci_low'])}, {fmt(r['chosen_ci_high'])}]",
+                    fmt(r["log_auc"]),
+                    "yes" if r["tied"] else "",
+                    "**pick**" if r["best"] else "",
+                ]
+                for r in rows
+            ],
+        )
+    if t.get("rastrigin_divergence"):
+        lines += ["", "## Fig. 2: diverging runs per configuration (reach 1e-2, then > 0.1)", ""]
+        lines += _md_table(
+            ["configuration", "median < 1e-2 at", "as fast as aC-REPS", "diverged"],
+            [
+                [
+                    r["configuration"],
+                    fmt(r["reach_1e-2_at"]),
+                    "yes" if r["fast"] else "",
+                    f"{r['diverged']}/{r['n_runs']}",
+                ]
+                for r in t["rastrigin_divergence"]
+            ],
+        )
+    return lines
+
+
+def _md_fig5(t: dict) -> list[str]:
+    lines = []
+    if t.get("fig5_studies"):
+        lines += ["", "## Fig. 5: what drives the bandit, and its variants", ""]
+        lines += _md_table(
+            [
+                "variant",
+                "final: active / round robin",
+                "p",
+                "s ∈ [5, 7]: active / rr",
+                "p",
+                "ρ > 0 (updates 1-5; 3+)",
+            ],
+            [
+                [
+                    r["variant"],
+                    f"{r['final_active']:.3f} / {r['final_round_robin']:.3f}",
+                    fmt(r["final_p"], 2),
+                    f"{r['hill_active']:.3f} / {r['hill_round_robin']:.3f}",
+                    fmt(r["hill_p"], 2),
+                    "unrecorded"
+                    if r["rho_positive"] is None
+                    else ", ".join(f"{v:.1%}" for v in r["rho_positive"][:5])
+                    + f"; {r['rho_positive'][5]:.2%}",
+                ]
+                for r in t["fig5_studies"]
+            ],
+        )
+        if note := fig5_round_robin_note(t["fig5_studies"]):
+            lines += ["", note]
+    return lines
+
+
+def _md_studies(t: dict) -> list[str]:
+    lines = []
+    if t.get("catapult_ridge"):
+        lines += ["", "## Catapult at update every 200: ridge, ridge on the constant, σ0", ""]
+        lines += _md_table(
+            [
+                "ridge",
+                "ridge_constant",
+                "σ0",
+                "C-REPS ε=0.5/1/2: median @7,400 → @15,000",
+                "aC-REPS",
+                "marks final",
+                "@chosen",
+                "last 2,000",
+            ],
+            [
+                [
+                    fmt(r["ridge"]),
+                    fmt(r["ridge_constant"]),
+                    fmt(r["sigma0"]),
+                    ", ".join(
+                        f"{v[0]:.3f}→{v[1]:.3f}" for k, v in r.items() if k.startswith("creps_eps")
+                    ),
+                    ", ".join(
+                        f"{v[0]:.3f}→{v[1]:.3f}" for k, v in r.items() if k.startswith("acreps_eps")
+                    ),
+                    f"`{r['final']}`",
+                    f"`{r['chosen_at']}`",
+                    f"`{r['last_2000']}`",
+                ]
+                for r in t["catapult_ridge"]
+            ],
+        )
+    if t.get("arm_sigma"):
+        lines += ["", "## Arm: ε × σ0 at update every 100 (median landing error at 7,500)", ""]
+        lines += _md_table(
+            [
+                "method",
+                "ε",
+                "σ0",
+                "median (q25–q75) m",
+                "ESS first / median",
+                "trace Σ final",
+                "best ε for σ0",
+            ],
+            [
+                [
+                    r["method"],
+                    fmt(r["epsilon"]),
+                    fmt(r["sigma0"]),
+                    f"{r['median_7500']:.3f} ({r['q25']:.3f}–{r['q75']:.3f})",
+                    f"{r['ess_first']:.1f} / {r['ess_median']:.1f}",
+                    fmt(r["trace_sigma_final"]),
+                    "yes" if r["best_for_sigma0"] else "",
+                ]
+                for r in t["arm_sigma"]
+            ],
+        )
+    return lines
+
+
+# --- writing and the command ----------------------------------------------------------
+
+
+def write(root: Path, studies: Path | None = None) -> tuple[Path, Path]:
+    """Build the report of ``root`` and write ``report.md`` and ``report.json`` there."""
+    root = Path(root)
+    rep = build(root, studies)
+    results.save_json(root / "report.json", rep)
+    results.atomic_write_bytes(root / "report.md", markdown(rep).encode())
+    return root / "report.md", root / "report.json"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m jcps.report",
+        description="Test every claim of the paper on a results root (results/quick, "
+        "results/paper) and write report.md and report.json there.",
+    )
+    parser.add_argument("results", help="the results root (holds rastrigin/, catapult/, ...)")
+    parser.add_argument("--studies", help="the studies folder (default RESULTS/studies)")
+    args = parser.parse_args(argv)
+    root = Path(args.results)
+    if not root.is_dir():
+        print(f"error: {root} is not a folder", file=sys.stderr)
+        return 2
+    md, js = write(root, Path(args.studies) if args.studies else None)
+    rep = results.load_json(js)
+    for c in rep["claims"]:
+        print(f"{c['figure']:8} {c['id']:22} {c['verdict']}")
+    print(f"wrote {md} and {js}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

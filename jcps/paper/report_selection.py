@@ -1,0 +1,191 @@
+"""The report's section on continuous context selection (issue 20).
+
+Reads ``<root>/catapult_continuous`` (Fig. 5's protocol: C-REPS and aC-REPS with
+uniform contexts, round robin and D-UCB over K = 17 training contexts, and the
+continuous selection) and ``<root>/rastrigin2d_continuous`` (M = 2: D-UCB over a
+5 × 5 grid, continuous, uniform). Every test is paired by seed (the methods of a
+sweep share their seed keys): two-sided Wilcoxon signed-rank. NumPy and SciPy only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from jcps.experiment import names, results
+from jcps.paper.stats import ALPHA, REGIONS, fmt_p, region_errors, wilcoxon, window_mean
+from jcps.paper.verdicts import NOT_REPRODUCED, REPRODUCED, claim, not_tested
+
+FOLDERS = ("catapult_continuous", "rastrigin2d_continuous")
+FIGURE = "outlook (continuous selection)"
+# (challenger, reference) pairs tested for each base method
+PAIRS = (
+    ("continuous", "active"),
+    ("continuous", "uniform"),
+    ("continuous", "round_robin"),
+    ("active", "uniform"),
+    ("active", "round_robin"),
+)
+
+
+def _selection(name: str) -> tuple[str, str]:
+    base, _, chosen = name.partition("+")
+    return base, chosen or "uniform"
+
+
+def comparison(folder: Path) -> dict | None:
+    """Per base method and selection: final error (mean ± s.e., median), the last
+    2,000 episodes' mean, per-region final errors; and the paired tests of ``PAIRS``."""
+    if not (folder / "manifest.json").exists():
+        return None
+    manifest, runs = results.load_runs(folder)
+    catapult = manifest["config"]["env"] == "catapult"
+    # Errors below the floor are float32 rounding: tests must not read them as results.
+    floor = manifest["error_floor"]
+    by = {}  # (base, selection) -> arrays of grid point 0
+    for (name, _), arr in runs.items():
+        by[_selection(name)] = arr
+    rows, tests = [], []
+    for (base, chosen), arr in sorted(by.items()):
+        err, ep = np.maximum(arr["test_error"][0], floor), arr["episodes"]
+        final = err[:, -1]
+        row = {
+            "method": base,
+            "selection": chosen,
+            "n": len(final),
+            "final_mean": float(final.mean()),
+            "final_se": float(final.std(ddof=1) / np.sqrt(len(final))),
+            "final_median": float(np.median(final)),
+            "above_0.1": int(np.sum(final > 0.1)),  # runs far from the optimum at the end
+            "last_2000_mean": float(window_mean(err, ep).mean()),
+        }
+        if catapult:
+            reg = region_errors(folder, {"final_context_errors": arr["final_context_errors"]})
+            row["regions"] = {k: float(v.mean()) for k, v in reg.items()}
+        rows.append(row)
+    for base in sorted({b for b, _ in by}):
+        for a, b in PAIRS:
+            if (base, a) not in by or (base, b) not in by:
+                continue
+            xa = np.maximum(by[(base, a)]["test_error"][0], floor)
+            xb = np.maximum(by[(base, b)]["test_error"][0], floor)
+            x, y = xa[:, -1], xb[:, -1]
+            ep = by[(base, a)]["episodes"]
+            test = {
+                "method": base,
+                "challenger": a,
+                "reference": b,
+                "final_diff_median": float(np.median(x - y)),
+                "final_diff_mean": float(np.mean(x - y)),
+                "final_p": wilcoxon(x, y),
+                "last_2000_diff_median": float(
+                    np.median(window_mean(xa, ep) - window_mean(xb, ep))
+                ),
+                "last_2000_p": wilcoxon(window_mean(xa, ep), window_mean(xb, ep)),
+                "n": len(x),
+            }
+            if catapult:
+                fa = region_errors(
+                    folder, {"final_context_errors": by[(base, a)]["final_context_errors"]}
+                )
+                fb = region_errors(
+                    folder, {"final_context_errors": by[(base, b)]["final_context_errors"]}
+                )
+                test["regions_p"] = {k: wilcoxon(fa[k], fb[k]) for k in REGIONS}
+            tests.append(test)
+    return {"env": manifest["config"]["env"], "rows": rows, "tests": tests}
+
+
+def _verdict_gain(p: float, diff: float) -> str:
+    """Errors below the results' floor (float32 rounding) are clipped to it first.
+    Reproduced if the continuous selection's final errors are significantly lower
+    than D-UCB's (paired Wilcoxon p < 0.05, in the direction of the median paired
+    difference, or of the mean where the median is 0); otherwise "not reproduced":
+    with p ≥ 0.05 no detectable difference, with p < 0.05 significantly worse."""
+    return REPRODUCED if p < ALPHA and diff < 0 else NOT_REPRODUCED
+
+
+def claims(root: Path) -> list[dict]:
+    """One claim per environment and base method: continuous beats D-UCB."""
+    out = []
+    for folder in FOLDERS:
+        comp = comparison(Path(root) / folder)
+        if comp is None:
+            continue
+        for t in comp["tests"]:
+            if (t["challenger"], t["reference"]) != ("continuous", "active"):
+                continue
+            key = f"continuous_{comp['env']}_{t['method']}"
+            paper = (
+                f"continuous context selection learns {names.label(t['method'])} on the "
+                f"{comp['env']} better than D-UCB over fixed training contexts (issue 20)"
+            )
+            rows = {r["selection"]: r for r in comp["rows"] if r["method"] == t["method"]}
+            c, a = rows["continuous"], rows["active"]
+            stat = (
+                f"final error {c['final_mean']:.4g} ± {c['final_se']:.2g} (continuous) vs "
+                f"{a['final_mean']:.4g} ± {a['final_se']:.2g} (D-UCB), mean ± s.e.; paired "
+                f"difference median {t['final_diff_median']:.3g}, mean {t['final_diff_mean']:.3g}; "
+                f"runs above 0.1: {c['above_0.1']} vs {a['above_0.1']} of {c['n']}"
+            )
+            out.append(
+                claim(
+                    FIGURE,
+                    key,
+                    paper,
+                    stat,
+                    f"Wilcoxon {fmt_p(t['final_p'])}; last 2,000: {fmt_p(t['last_2000_p'])}",
+                    t["n"],
+                    f"{t['method']}+continuous vs {t['method']}+active",
+                    folder,
+                    _verdict_gain(t["final_p"], t["final_diff_median"] or t["final_diff_mean"]),
+                    _verdict_gain.__doc__,
+                    pairs=t["n"],
+                )
+            )
+    if not out:
+        out.append(not_tested(FIGURE, "continuous", "continuous context selection", "no results"))
+    return out
+
+
+def tables(root: Path) -> dict:
+    return {f: c for f in FOLDERS if (c := comparison(Path(root) / f)) is not None}
+
+
+def markdown(t: dict) -> list[str]:
+    lines = []
+    for folder, comp in t.items():
+        lines += ["", f"## Continuous context selection: {folder}", ""]
+        regions = "regions" in comp["rows"][0]
+        head = "| method | selection | final mean ± s.e. | median | runs > 0.1 | last 2,000 |"
+        head += " " + " | ".join(REGIONS) + " |" if regions else ""
+        lines += [head, "|" + "---|" * (6 + (len(REGIONS) if regions else 0))]
+        for r in comp["rows"]:
+            cells = [
+                r["method"],
+                r["selection"],
+                f"{r['final_mean']:.4g} ± {r['final_se']:.2g}",
+                f"{r['final_median']:.4g}",
+                f"{r['above_0.1']}/{r['n']}",
+                f"{r['last_2000_mean']:.4g}",
+            ]
+            if regions:
+                cells += [f"{r['regions'][k]:.3g}" for k in REGIONS]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "Paired by seed; Δ = challenger − reference (negative: the challenger's errors "
+            "are lower).",
+            "",
+            "| method | challenger vs reference | median Δ final | p final | "
+            "median Δ last 2,000 | p last 2,000 |",
+            "|---|---|---|---|---|---|",
+        ]
+        for x in comp["tests"]:
+            lines.append(
+                f"| {x['method']} | {x['challenger']} vs {x['reference']} | "
+                f"{x['final_diff_median']:.3g} | {x['final_p']:.2g} | "
+                f"{x['last_2000_diff_median']:.3g} | {x['last_2000_p']:.2g} |"
+            )
+    return lines

@@ -1,0 +1,213 @@
+"""The report's statistics: paired tests, bootstraps and per-run effects of error curves.
+
+Plain NumPy and SciPy on the arrays of stored results (``jcps.experiment.results``),
+no claims and no verdicts: those are in ``jcps.paper.verdicts`` and the ``claims_*``
+modules. Tests are paired wherever the compared runs share seeds (every configuration
+of a sweep uses the same seed keys): Wilcoxon's signed-rank test, two-sided, p < 0.05.
+The figures (``jcps.paper.figures``) draw Fig. 3(b) from ``wilcoxon_tables``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import scipy.stats
+
+from jcps.experiment import results
+from jcps.paper.results_folder import Experiment
+
+ALPHA = 0.05
+LAST_WINDOW = 2000  # episodes of the "mean over the last 2,000 episodes" test
+# Fig. 5(b): regions of the catapult's targets; [5, 7] lies behind the hill.
+REGIONS = {"[2, 5)": (2, 5, "[)"), "[5, 7]": (5, 7, "[]"), "(7, 9.5)": (7, 9.5, "()")}
+REGIONS["[9.5, 10]"] = (9.5, 10, "[]")
+CONVERGED, DIVERGED = 1e-2, 0.1  # Fig. 2: a run "finds a good solution", then "diverges"
+
+
+# --- tests ----------------------------------------------------------------------------
+
+
+def wilcoxon(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided paired Wilcoxon signed-rank p-value (1.0 where all pairs are equal)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if not np.any(x != y):
+        return 1.0
+    return float(scipy.stats.wilcoxon(x, y).pvalue)
+
+
+def mark(p: float, x: np.ndarray, y: np.ndarray) -> str:
+    """Fig. 3(b)'s mark for x (aC-REPS) against y (C-REPS): + better, o n.s., − worse."""
+    diff = float(np.median(np.asarray(x) - np.asarray(y)))
+    if p >= ALPHA or diff == 0:
+        return "o"
+    return "+" if diff < 0 else "−"
+
+
+def marks(table: list[dict]) -> str:
+    return "".join(r["result"] for r in table)
+
+
+def holm_worse(table: list[dict]) -> int:
+    """Cells where aC-REPS is significantly worse after Holm's correction over the
+    table (15 uncorrected tests at 0.05 give one false mark in about a third of
+    tables where nothing differs)."""
+    p = np.array([r["p_value"] for r in table])
+    order = np.argsort(p)
+    m = len(p)
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    significant = np.zeros(m, bool)
+    significant[order] = adjusted < ALPHA
+    return int(sum(s and r["result"] == "−" for s, r in zip(significant, table, strict=True)))
+
+
+def mcnemar_greater(only_b: int, only_a: int) -> float:
+    """The exact McNemar test of paired yes/no outcomes, one-sided: the p-value of
+    ``only_b`` or more discordant pairs going b's way out of ``only_b + only_a``
+    (1.0 where no pair is discordant)."""
+    if not only_b + only_a:
+        return 1.0
+    return float(scipy.stats.binomtest(only_b, only_b + only_a, 0.5, "greater").pvalue)
+
+
+def wilcoxon_tables(
+    exp: Experiment, method: str = "acreps", baseline: str = "creps"
+) -> dict[str, list[dict]]:
+    """Fig. 3(b)'s test of ``method`` against ``baseline`` at every grid cell: at the
+    final episode, at chosen_at and over the last 2,000 episodes."""
+    tables = {"final": [], "chosen_at": [], "last_2000": []}
+    for r in exp.method_rows(method):
+        other = next(
+            (
+                c
+                for c in exp.method_rows(baseline)
+                if c["update_every"] == r["update_every"] and all(c[k] == r[k] for k in exp.traced)
+            ),
+            None,
+        )
+        if other is None:
+            continue
+        ea, ep = exp.curve(r)
+        ec, _ = exp.curve(other)
+        i = results.chosen_index(ep, exp.cfg["chosen_at"])
+        for name, (x, y) in {
+            "final": (ea[:, -1], ec[:, -1]),
+            "chosen_at": (ea[:, i], ec[:, i]),
+            "last_2000": (window_mean(ea, ep), window_mean(ec, ep)),
+        }.items():
+            p = wilcoxon(x, y)
+            tables[name].append(
+                {
+                    "update_every": r["update_every"],
+                    **{k: r[k] for k in exp.traced},
+                    "p_value": p,
+                    "result": mark(p, x, y),
+                    f"{method}_median": float(np.median(x)),
+                    f"{baseline}_median": float(np.median(y)),
+                    "episode": int(ep[-1] if name == "final" else ep[i])
+                    if name != "last_2000"
+                    else f"{int(ep[-1]) - LAST_WINDOW}-{int(ep[-1])}",
+                }
+            )
+    return tables
+
+
+# --- per-run effects of error curves --------------------------------------------------
+
+
+def run_log_auc(
+    err: np.ndarray, episodes: np.ndarray, upto: int, floor: float = results.LOG_FLOOR
+) -> np.ndarray:
+    """Per run: the area under its log10 error curve over [0, upto], per episode
+    (errors clipped at ``floor``, below which they are rounding)."""
+    i = results.chosen_index(episodes, upto)
+    y = np.log10(np.maximum(err[:, : i + 1], floor))
+    ep = episodes[: i + 1].astype(float)
+    if len(ep) < 2:
+        return y[:, 0]
+    return np.sum((y[:, 1:] + y[:, :-1]) * np.diff(ep), axis=1) / 2 / (ep[-1] - ep[0])
+
+
+def per_run_auc(exp: Experiment, row: dict) -> np.ndarray:
+    """``run_log_auc`` of one summary row of ``exp``, up to its chosen_at."""
+    err, ep = exp.curve(row)
+    return run_log_auc(err, ep, exp.cfg["chosen_at"], exp.floor)
+
+
+def first_below(curve: np.ndarray, episodes: np.ndarray, level: float) -> int | None:
+    """The first episode at which ``curve`` is below ``level`` (None: never)."""
+    hit = np.flatnonzero(curve < level)
+    return int(episodes[hit[0]]) if hit.size else None
+
+
+def diverged(err: np.ndarray) -> np.ndarray:
+    """Per run: it reached ``CONVERGED`` and later rose above ``DIVERGED``."""
+    reached = np.cumsum(err < CONVERGED, axis=1) > 0
+    return np.any(reached[:, :-1] & (err[:, 1:] > DIVERGED), axis=1)
+
+
+def window_mean(err: np.ndarray, episodes: np.ndarray, window: int = LAST_WINDOW):
+    """Per run: the mean error over the evaluations of the last ``window`` episodes."""
+    keep = episodes > episodes[-1] - window
+    return err[:, keep].mean(axis=1)
+
+
+def region_errors(folder: Path, arr: dict) -> dict[str, np.ndarray]:
+    """Per run: the mean final error over the test contexts of each region."""
+    s = results.load_npz(folder / "test_contexts.npz")["s"][:, 0]
+    fe = arr["final_context_errors"][0]
+    out = {}
+    for name, (lo, hi, kind) in REGIONS.items():
+        inside = (s >= lo if kind[0] == "[" else s > lo) & (s <= hi if kind[1] == "]" else s < hi)
+        out[name] = fe[:, inside].mean(axis=1)
+    return out
+
+
+def iqr(v: np.ndarray) -> np.ndarray:
+    """The interquartile range over the last axis."""
+    return np.subtract(*np.percentile(v, [75, 25], axis=-1))
+
+
+# --- bootstraps -----------------------------------------------------------------------
+
+
+def bootstrap_faster(exp: Experiment, n_outer: int = 200, n_inner: int = 200) -> float:
+    """Bootstrap over runs of the whole protocol: the fraction of replicates in which
+    the median paired difference of per-run log-areas (aC-REPS's pick minus C-REPS's)
+    is below 0."""
+    rng = np.random.default_rng(results.BOOT_SEED)
+    chosen_at = exp.cfg["chosen_at"]
+    by_method = {m: [exp.curve(r) for r in exp.method_rows(m)] for m in ("creps", "acreps")}
+    R = by_method["creps"][0][0].shape[0]
+    wins = 0
+    for _ in range(n_outer):
+        idx = rng.integers(0, R, R)
+        auc = {}
+        for m, curves in by_method.items():
+            sub = [(e[idx], ep) for e, ep in curves]
+            pick = results.select(sub, chosen_at, n_inner, rng, exp.floor)["pick"]
+            auc[m] = run_log_auc(*sub[pick], chosen_at, exp.floor)
+        wins += np.median(auc["acreps"] - auc["creps"]) < 0  # paired, as the main test
+    return wins / n_outer
+
+
+def bootstrap_iqr_difference(x: np.ndarray, y: np.ndarray, n: int = 2000) -> np.ndarray:
+    """The bootstrap 95 % interval of IQR(x) − IQR(y), resampling the paired runs."""
+    rng = np.random.default_rng(results.BOOT_SEED)
+    idx = rng.integers(0, x.shape[0], (n, x.shape[0]))
+    return np.percentile(iqr(x[idx]) - iqr(y[idx]), [2.5, 97.5])
+
+
+# --- how the report prints numbers ----------------------------------------------------
+
+
+def fmt(x, digits: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return x
+    return f"{x:.{digits}g}"
+
+
+def fmt_p(p: float) -> str:
+    return f"p = {p:.2g}" if p >= 1e-4 else "p < 1e-4"
