@@ -5,7 +5,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 PROFILE ?= quick
 EXP ?= experiments/rastrigin.toml
-RESULTS ?= results/$(PROFILE)
+# Computed results go to build/ (git ignores it): the committed results/ are never touched.
+RESULTS ?= build/$(PROFILE)
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
 .PHONY: setup test bench sweep reproduce-figures figures clean
@@ -34,4 +35,4 @@ figures: $(STAMP)
 	$(BIN)/python -m jcps.figures $(RESULTS)
 
 clean:
-	rm -rf results/quick .pytest_cache .ruff_cache
+	rm -rf build .pytest_cache .ruff_cache

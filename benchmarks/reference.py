@@ -1,7 +1,7 @@
 """The benchmark's baseline: C-REPS, aC-REPS and C-CMA-ES loops in NumPy/SciPy, one run
 at a time.
 
-Written from the formulas (SPEC §1, §2), not from jcps's code: SciPy's L-BFGS-B
+Written from the formulas (docs/algorithms.md §1, §2), not from jcps's code: SciPy's L-BFGS-B
 on the C-REPS dual in the rewards' own units, NumPy least squares for the
 weighted fit, and a one-episode-at-a-time C-REPS loop as the authors' library
 runs it (a deque of samples, one update every ``update_every`` episodes).
@@ -40,7 +40,7 @@ def quadratic_features(s):
 
 def nystroem_features(n_components=10, gamma=10.0):
     """φ(u) = [1, k(u, c) K_cc^{-1/2}] on 1-D normalised contexts with evenly spaced
-    landmarks (SPEC §1; eigenvalues below 1e-12 of the largest dropped)."""
+    landmarks (docs/algorithms.md §1; eigenvalues below 1e-12 of the largest dropped)."""
     c = np.linspace(0.0, 1.0, n_components)
     evals, evecs = np.linalg.eigh(np.exp(-gamma * (c[:, None] - c[None, :]) ** 2))
     keep = evals > 1e-12 * evals.max()
@@ -62,7 +62,7 @@ _SLOPE = np.append(np.diff(_Y0) / np.diff(_X0), 0.0)
 def catapult_reward(s, a, velocity_penalty=0.5, g=9.8):
     """r = −|s − x_h| − 0.5 v: where the shot (θ, v) meets the piecewise-linear terrain,
     in NumPy over all segments at once (each segment's quadratic, cancellation-free
-    roots; SPEC §7.2)."""
+    roots; docs/algorithms.md §7.2)."""
     theta = np.clip(a[0], 0.0, np.pi / 2)
     v = np.clip(a[1], 5.0, 10.0)
     cos = max(np.cos(theta), 1e-12)
@@ -199,7 +199,8 @@ def ccmaes_loop(
     **_,
 ):
     """C-CMA-ES on a 1-D-context, 1-D-action task, one episode at a time: the last
-    N = ``update_every`` episodes, one update (SPEC §9, ``tests.oracles``) after each N.
+    N = ``update_every`` episodes, one update (docs/algorithms.md §9, ``tests.oracles``)
+    after each N.
     Returns the final (W, Σ)."""
     lo, hi = context_box
     state = dict(W=np.zeros((1, 3)), C=np.eye(1), var=sigma0**2, p_sigma=np.zeros(1))

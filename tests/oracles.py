@@ -1,6 +1,6 @@
 """Independent float64 NumPy/SciPy oracles for the tests (STYLE: Tests).
 
-Written from the formulas (SPEC §1–§3), not from jcps's code: SciPy's L-BFGS-B on
+Written from the formulas (docs/algorithms.md §1–§3), not from jcps's code: SciPy's L-BFGS-B on
 the C-REPS dual in the rewards' own units, NumPy least squares for the weighted
 fit, a plain successive over-relaxation loop for PUBSVE's dual, the BBOB Rastrigin
 (checked against ``cma``) and a brute-force search for where the catapult's shot
@@ -16,7 +16,7 @@ from scipy.special import logsumexp
 
 
 def creps_dual(x, R, phi, epsilon):
-    """g(η, ν) and its gradient (SPEC §2)."""
+    """g(η, ν) and its gradient (docs/algorithms.md §2)."""
     eta, nu = x[0], x[1:]
     n = len(R)
     A = R - phi @ nu
@@ -59,7 +59,7 @@ def weighted_fit(phi, theta, d, ridge, mean_old):
 
 
 def rastrigin_reward(params, s, a):
-    """NumPy contextual Rastrigin r(a, s) for M = N = 1 (SPEC §7.1), via cma-free f3."""
+    """NumPy contextual Rastrigin r(a, s) for M = N = 1 (docs/algorithms.md §7.1), cma-free f3."""
     W, V, b = (np.asarray(p, float) for p in params)
     s = np.atleast_1d(s)
     M = s.shape[0]
@@ -86,7 +86,7 @@ def rbf(gamma, x, y):
 def sor_pubsve(
     s, r, H, gamma, omega=1.0, tol=1e-4, max_sweeps=50, lam0=None, active_sweeps=0, active_size=32
 ):
-    """Projected SOR on the PUBSVE dual, one coordinate at a time in Python (SPEC §3).
+    """Projected SOR on the PUBSVE dual, one coordinate at a time in Python (docs/algorithms.md §3).
 
     With ``active_sweeps`` > 0, before each full sweep up to that many sweeps over the
     first ``active_size`` support vectors (λ_i > 0) until one changes λ by ≤ tol.
@@ -154,7 +154,7 @@ def catapult_hit(theta, v, dx=1e-3, g=9.8):
 
 
 def ccmaes_update(state: dict, s_raw, phi, theta, R, ridge, n_context_dims):
-    """One C-CMA-ES update, transcribed loop by loop from SPEC §9 (float64).
+    """One C-CMA-ES update, transcribed loop by loop from docs/algorithms.md §9 (float64).
 
     ``state`` has W [n, F], C [n, n], var, p_sigma [n], p_c [n], g (updates done).
     Returns the new state's dict and h_sigma.

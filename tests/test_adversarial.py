@@ -472,3 +472,40 @@ def test_the_ctrl_c_watcher_is_undone_after_the_sweep():
         if thread.name == "ctrl-c":
             thread.join(timeout=5)  # the closed pipe ends it
             assert not thread.is_alive()
+
+
+# --- 8. reward scale ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("c", [1e-12, 1e-8, 1e-4, 1.0, 1e4, 1e8, 1e12])
+def test_the_dual_gives_the_same_weights_at_any_reward_scale(c):
+    """Rewards × c, c from 1e-12 to 1e12: the same weights (to float32 rounding) and
+    KL = ε, with the default relative η floor; the paper's absolute floor (η ≥ 1e-8 in
+    reward units) binds at tiny scales, as it is meant to."""
+    k1, k2 = jax.random.split(jax.random.key(3))
+    s = jax.random.uniform(k1, (200, 1))
+    phi = jnp.concatenate([jnp.ones((200, 1)), s, s**2], axis=1)
+    R = -(jax.random.normal(k2, (200,)) ** 2) - 3 * s[:, 0]
+    mask = jnp.ones(200, bool)
+    ref, _ = creps.solve_dual(R, phi, mask, 1.0)
+    sol, info = creps.solve_dual(R * c, phi, mask, 1.0)
+    np.testing.assert_allclose(np.asarray(sol.d), np.asarray(ref.d), rtol=1e-4, atol=1e-7)
+    assert abs(float(info.kl) - 1.0) < 1e-3
+    _, absolute = creps.solve_dual(R * c, phi, mask, 1.0, eta_floor="absolute")
+    if c <= 1e-8:  # spread below η_min / 1e-2: the absolute floor binds
+        assert float(absolute.kl) < 0.5
+    else:
+        assert abs(float(absolute.kl) - 1.0) < 1e-3
+
+
+def test_a_learner_learns_the_same_at_any_reward_scale():
+    """The whole update (dual and weighted fit) on the catapult's rewards × 1e-10:
+    the policy moves as it does at scale 1."""
+    policies = []
+    for scale in (1.0, 1e-10):
+        L = learner()
+        for _ in range(40):  # two updates
+            asked = [L.ask()]
+            L.tell(float(rewards(asked)[0]) * scale)
+        policies.append(np.asarray(L._state.method.policy.W))
+    np.testing.assert_allclose(policies[1], policies[0], rtol=2e-3, atol=1e-5)

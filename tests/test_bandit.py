@@ -1,4 +1,4 @@
-"""Discounted UCB against a NumPy reference that sums the whole history (SPEC §6)."""
+"""Discounted UCB against a NumPy reference that sums the whole history (docs/algorithms.md §6)."""
 
 import jax
 import jax.numpy as jnp

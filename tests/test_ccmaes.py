@@ -1,4 +1,5 @@
-"""C-CMA-ES against a loop-by-loop float64 transcription of SPEC §9 (tests/oracles.py),
+"""C-CMA-ES against a loop-by-loop float64 transcription of docs/algorithms.md §9
+(tests/oracles.py),
 vmap against the loop, and learning on the contextual Rastrigin."""
 
 import jax

@@ -146,7 +146,7 @@ def test_a_run_stays_in_the_box_and_vmap_equals_the_loop():
         )
         np.testing.assert_allclose(
             np.asarray(batched.selection.rho_mean[i]), np.asarray(single.selection.rho_mean),
-            rtol=1e-7, atol=1e-12,
+            rtol=1e-6, atol=1e-12,  # float32: the two programs fuse differently (~1 ulp)
         )  # fmt: skip
 
 

@@ -1,4 +1,4 @@
-"""DMPs against a plain float64 NumPy loop of SPEC §7.3's formulas."""
+"""DMPs against a plain float64 NumPy loop of docs/algorithms.md §7.3's formulas."""
 
 import jax.numpy as jnp
 import numpy as np

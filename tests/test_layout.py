@@ -19,8 +19,9 @@ LAYERS = {
     "selection": 2,
     "engine": 3,
     "experiment": 4,
-    "paper": 5,
-    "": 6,  # the top: jcps/__init__.py, the jcps command and the ``python -m`` entry points
+    "views": 5,  # any results folder's plot and summary; the paper may draw on them
+    "paper": 6,
+    "": 7,  # the top: jcps/__init__.py, the jcps command and the ``python -m`` entry points
 }
 MAX_FUNCTION_LINES = 80
 

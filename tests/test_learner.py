@@ -217,3 +217,34 @@ def test_learner_and_benchmarks_run_pubsve_as_the_sweeps_do(monkeypatch, tmp_pat
         [0.0], [1.0], [0.0], [1.0], [0.5], update_every=10, algorithm=dict(pubsve_impl="pallas")
     )
     assert named.static.pubsve.impl == "pallas"
+
+
+def test_the_callback_sees_every_update_after_it_is_done(tmp_path):
+    """``callback(update, metrics)`` runs once per update, with tell's metrics, after
+    the learner has moved on; ``load`` takes a callback again."""
+    from jcps import Learner
+
+    seen = []
+
+    def record(update, metrics):
+        seen.append((update, metrics["kl"], learner.n_updates_done))
+
+    learner = Learner([0.0], [1.0], [-1.0], [1.0], [0.0], method="creps", update_every=10,
+                      max_episodes=40, callback=record)  # fmt: skip
+    returned = []
+    for _ in range(30):
+        s, theta = learner.ask()
+        out = learner.tell(-float((theta[0] - s[0]) ** 2))
+        if out is not None:
+            returned.append(out["kl"])
+    assert [u for u, _, _ in seen] == [1, 2, 3] and [k for _, k, _ in seen] == returned
+    assert [n for _, _, n in seen] == [1, 2, 3]  # called once the update is in
+    path = tmp_path / "l.npz"
+    learner.save(path)
+    again = Learner.load(path, callback=record)
+    for _ in range(10):
+        s, theta = again.ask()
+        again.tell(-float((theta[0] - s[0]) ** 2))
+    assert seen[-1][0] == 4
+    with pytest.raises(ValueError, match="callback must be callable"):
+        Learner([0.0], [1.0], [-1.0], [1.0], [0.0], callback=3)

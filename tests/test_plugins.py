@@ -113,3 +113,30 @@ def test_two_spellings_of_the_axes_are_one_configuration(tmp_path):
         root / "results" / "quick" / "catapult_active" / "creps+active__ue200.npz"
     )
     assert str(stored["config_hash"]) == sweep.config_hash(new, "creps+active", 200, 1, "cpu")
+
+
+def test_a_changed_default_is_hashed_where_a_file_leaves_it_to_the_default(tmp_path):
+    """ridge's default moved from 1e-4 to 1e-10: a file that leaves ridge out no longer
+    hashes as one computed with 1e-4 (which the old default gave it), and a file that
+    names ridge hashes as it always did."""
+    from jcps.experiment import hashing
+
+    base = (
+        TOML.replace("[hyper]\nridge = 1e-10\n", "[hyper]\n")
+        .replace(
+            'methods = ["creps", "decayed_creps"]\ncontext_selection = ["uniform", "stratified"]',
+            'methods = ["creps"]',
+        )
+        .replace("epsilon_decay = [0.5, 1.0]", "")
+    )
+    files = {}
+    for name, hyper in (("none", ""), ("old", "ridge = 1e-4\n"), ("new", "ridge = 1e-10\n")):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(base.replace("[hyper]\n", "[hyper]\n" + hyper))
+        files[name] = config.load(path)
+    relative = {"eta_floor": "relative"}  # a setting added since, at its new default
+    assert hashing.changed_defaults(files["none"]) == {"ridge": 1e-10} | relative
+    assert hashing.changed_defaults(files["old"]) == hashing.changed_defaults(files["new"])
+    assert hashing.changed_defaults(files["new"]) == relative
+    h = {k: hashing._config_hash(e, "creps", 50) for k, e in files.items()}
+    assert len(set(h.values())) == 3

@@ -47,7 +47,10 @@ def tiny(tmp_path):
     return path
 
 
-def test_every_experiment_file_parses():
+def test_every_experiment_file_parses(monkeypatch):
+    """Every file and profile parses; its planned memory is for the machine that runs
+    it (the paper's studies plan ~12 GB per device call), so the budget here is large."""
+    monkeypatch.setenv("JCPS_MEMORY_BYTES", str(10**15))
     for path in sorted((config.Path(__file__).parent.parent / "experiments").rglob("*.toml")):
         for profile in (None, "quick", "paper"):
             config.load(path, profile=profile)

@@ -1,4 +1,4 @@
-"""Context selection as a non-stationary bandit (paper §5; SPEC §6).
+"""Context selection as a non-stationary bandit (paper §5; docs/algorithms.md §6).
 
 Discounted UCB (Garivier & Moulines 2008), one arm per training context:
 
@@ -95,7 +95,7 @@ def init(n_arms: int, dtype=None) -> BanditState:
 
 
 def ucb(state: BanditState, hyper: DUCB) -> Float[Array, " K"]:
-    """X_i + 2B sqrt(ξ log n / N_i) (SPEC §6); +inf for arms never played."""
+    """X_i + 2B sqrt(ξ log n / N_i) (docs/algorithms.md §6); +inf for arms never played."""
     n = jnp.sum(state.N)
     played = state.N > 0
     N = jnp.where(played, state.N, 1.0)

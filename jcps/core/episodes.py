@@ -43,7 +43,7 @@ def task_of(env, dtype) -> Task:
 
 
 def raw(task: Task, u: Float[Array, "... M"]) -> Float[Array, "... M"]:
-    """Normalised contexts [0, 1]^M -> raw contexts (SPEC §0)."""
+    """Normalised contexts [0, 1]^M -> raw contexts (docs/algorithms.md §0)."""
     return task.context_low + u * (task.context_high - task.context_low)
 
 

@@ -1,12 +1,12 @@
-"""Context features φ(s) for the linear-Gaussian upper-level policy (SPEC §1).
+"""Context features φ(s) for the linear-Gaussian upper-level policy (docs/algorithms.md §1).
 
-Contexts arrive normalised onto [0, 1]^M (SPEC §0). Every feature map puts the
+Contexts arrive normalised onto [0, 1]^M (docs/algorithms.md §0). Every feature map puts the
 constant feature first (index 0), so that an initial policy mean is the first
 column of W for every map.
 
 Maps:
 - ``constant``: [1]
-- ``linear``: [1, s]  (SPEC lists s alone; jcps keeps the constant so that an
+- ``linear``: [1, s]  (a linear map alone would be s; jcps keeps the constant so that an
   initial mean can be expressed, see docs/decisions.md)
 - ``affine``, ``quadratic``, ``cubic``: all monomials of total degree ≤ 1, 2, 3
 - ``nystroem``: [1, k(s, c) K_cc^{-1/2}] with an RBF kernel and ``n_components``
@@ -91,7 +91,7 @@ def init(spec: FeatureSpec, key: jax.Array | None, dtype=None) -> NystroemParams
     """Parameters of the feature map: Nyström landmarks and K_cc^{-1/2}; None otherwise.
 
     Landmarks are evenly spaced over [0, 1] for M = 1 and drawn uniformly from the
-    normalised context box with ``key`` otherwise (SPEC §1).
+    normalised context box with ``key`` otherwise (docs/algorithms.md §1).
     """
     if spec.name != "nystroem":
         return None

@@ -1,4 +1,4 @@
-"""Linear-Gaussian upper-level policy π(θ | s) = N(W φ(s), Σ) (SPEC §1).
+"""Linear-Gaussian upper-level policy π(θ | s) = N(W φ(s), Σ) (docs/algorithms.md §1).
 
 Pure functions over a ``PolicyState``; one instance, vmapped by the caller.
 
@@ -35,7 +35,7 @@ SIGMA_FLOOR = 1e-4
 
 class PolicyHyper(NamedTuple):
     sigma0: float = 1.0  # initial exploration σ0 (Σ0 = σ0² I)
-    ridge: float = 1e-4  # λ of the weighted fit
+    ridge: float = 1e-10  # λ of the weighted fit (docs/tuning.md: 1e-4 drifts)
     ridge_constant: float = 1.0  # λ's factor on the constant feature
 
 
@@ -101,7 +101,7 @@ def fit(
     covariance_mean: str = "old",
     ridge_constant=1.0,
 ) -> PolicyState:
-    """Weighted maximum likelihood with ridge (SPEC §1).
+    """Weighted maximum likelihood with ridge (docs/algorithms.md §1).
 
     Wᵀ = (Φᵀ D Φ + λ I)⁻¹ Φᵀ D Θ and
     Σ = Σ_i d_i (θ_i − μ_i)(θ_i − μ_i)ᵀ / (1 − Σ d_i²), μ_i the OLD policy's mean at

@@ -1,6 +1,6 @@
-"""C-REPS: contextual relative entropy policy search (Kupcsik et al. 2013; SPEC §2).
+"""C-REPS: contextual relative entropy policy search (Kupcsik et al. 2013; docs/algorithms.md §2).
 
-Dual (SPEC §2), minimised over η ≥ η_min and ν ∈ R^F:
+Dual (docs/algorithms.md §2), minimised over η ≥ η_min and ν ∈ R^F:
 
     g(η, ν) = η ε + νᵀ φ̄ + η log( (1/n) Σ_i exp((R_i − νᵀφ_i)/η) )
 
@@ -59,9 +59,14 @@ class CrepsHyper(NamedTuple):
 @dataclass(frozen=True)
 class CrepsSettings:
     dual_iters: int = 20  # Newton iterations of the dual
+    # η_min: "relative" to the rewards' spread where that is below η_min / 1e-2 (rewards
+    # × c learn alike for any c), or "absolute" (the paper's: η ≥ η_min in reward units)
+    eta_floor: str = "relative"
 
     def __post_init__(self):
         positive_ints(self, "", ("dual_iters",))
+        if self.eta_floor not in ETA_FLOORS:
+            raise ValueError(f"eta_floor must be one of {ETA_FLOORS}, got {self.eta_floor!r}")
 
 
 PARAMS = Params(
@@ -82,6 +87,11 @@ N_LINESEARCH = 12  # step sizes 1, 1/2, ..., 2^-11
 # tries each (step size, damping) pair at once and keeps the best that satisfies
 # Armijo's rule (docs/decisions.md, "C-REPS dual solver").
 DAMPING = (0.0, 1e-2)
+# The largest floor of η relative to the residual rewards' spread (standardised units):
+# far below the optimum for any ε ≤ log n, so it never binds where ε is reachable
+# (docs/algorithms.md §2).
+ETA_FLOOR_MAX = 1e-2
+ETA_FLOORS = ("relative", "absolute")
 
 
 class DualSolution(NamedTuple):
@@ -99,7 +109,7 @@ class DualInfo(NamedTuple):
 
 
 def dual(eta, nu, R, phi, mask, epsilon):
-    """g(η, ν) of SPEC §2 over the unmasked samples."""
+    """g(η, ν) of docs/algorithms.md §2 over the unmasked samples."""
     n = jnp.sum(mask).astype(R.dtype)
     A = R - phi @ nu
     lse = jax.nn.logsumexp(jnp.where(mask, A / eta, -jnp.inf))
@@ -115,7 +125,7 @@ def weights(eta, nu, R, phi, mask):
 
 # Jitted with its static budget: eager calls (as in the example above) compile once per
 # shape instead of once per call (issue 21: ~400 eager calls exhausted the memory maps).
-@partial(jax.jit, static_argnames=("n_iter",))
+@partial(jax.jit, static_argnames=("n_iter", "eta_floor"))
 @full_precision  # TF32 breaks the whitening (an H200: KL off ε by 1.5)
 def solve_dual(
     R: Float[Array, " n"],
@@ -124,6 +134,7 @@ def solve_dual(
     epsilon,
     eta_min=1e-8,
     n_iter: int = 20,
+    eta_floor: str = "relative",
 ) -> tuple[DualSolution, DualInfo]:
     """Minimise the C-REPS dual with at most ``n_iter`` Newton steps.
 
@@ -134,11 +145,17 @@ def solve_dual(
         epsilon: the KL bound ε > 0.
         eta_min: lower bound of η, in the rewards' units.
         n_iter: the most Newton iterations (static).
+        eta_floor: "relative" (the default): the bound is at most ``ETA_FLOOR_MAX``
+            times the residual rewards' spread, so that rewards × c give the same
+            weights for any c > 0; "absolute": η ≥ η_min always (the paper's
+            experiments: at a tiny spread the bound binds and KL stays below ε).
 
     Returns:
         ``(DualSolution, DualInfo)``; never raises inside jit.
     """
-    z = _standardise(R, phi, mask, eta_min)
+    if eta_floor not in ETA_FLOORS:
+        raise ValueError(f"eta_floor must be one of {ETA_FLOORS}, got {eta_floor!r}")
+    z = _standardise(R, phi, mask, eta_min, eta_floor == "relative")
     x, n_taken = _newton(z, mask, epsilon, n_iter)
     return _solution(z, x, n_taken, R, phi, mask, epsilon)
 
@@ -158,7 +175,7 @@ class _Standardised(NamedTuple):
     eta_lo: Float[Array, ""]  # η's floor in standardised units
 
 
-def _standardise(R, phi, mask, eta_min) -> _Standardised:
+def _standardise(R, phi, mask, eta_min, relative: bool = True) -> _Standardised:
     dtype = R.dtype
     n = jnp.sum(mask).astype(dtype)
     # g depends on ν only through Φν, so any basis of span(Φ) gives the same weights:
@@ -197,9 +214,14 @@ def _standardise(R, phi, mask, eta_min) -> _Standardised:
     tiny = 1e-12 * (1.0 / pow2 + jnp.max(jnp.abs(R_m)))
     scale = jnp.where(e_std > tiny, e_std, 1.0 / pow2)
     Rz = e / scale
-    # η's floor in standardised units; 1e-30 where η_min / scale underflows (reward
-    # spreads above ~1e22), so that A/η stays finite (results below that are unchanged)
+    # η's floor in standardised units: η_min in the rewards' units; with a relative
+    # floor never above ETA_FLOOR_MAX of their spread, so that rewards × 1e-12 learn as
+    # rewards × 1 do (an absolute floor binds where the spread is below ~η_min /
+    # ETA_FLOOR_MAX: KL far below ε). 1e-30 where η_min / scale underflows (reward
+    # spreads above ~1e22), so that A/η stays finite. Between the two the floors agree.
     eta_lo = jnp.maximum(eta_min / pow2 / scale, 1e-30)
+    if relative:
+        eta_lo = jnp.minimum(eta_lo, ETA_FLOOR_MAX)
     return _Standardised(n, psi, keep, S, Vt, Rz, c, scale, pow2, eta_lo)
 
 
@@ -249,7 +271,7 @@ def householder_svd(A: Float[Array, "n F"]):
 
 
 def _derivatives(x, z: _Standardised, mask, epsilon):
-    """Value, gradient and Hessian in (t, ν') from one pass (SPEC §2's gradient).
+    """Value, gradient and Hessian in (t, ν') from one pass (docs/algorithms.md §2's gradient).
 
     With u_i = (A_i/η, ψ_i) and d the weights, ∇²_(η,ν) g = Cov_d(u) / η; the
     chain rule through η = η_lo + eᵗ adds g_η eᵗ to the (t, t) entry.

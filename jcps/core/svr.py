@@ -1,4 +1,5 @@
-"""ε-support vector regression with an RBF kernel: the typical reward level r̃(s) (SPEC §4).
+"""ε-support vector regression with an RBF kernel: the typical reward level r̃(s)
+(docs/algorithms.md §4).
 
 The standard dual (Smola & Schölkopf 2004) in β = α − α*:
 
@@ -26,7 +27,7 @@ Two solvers, one per kernel:
 
 Warm starts: ``fit`` takes the previous β.
 
-Rewards are standardised (z-score) before the fit and mapped back (SPEC §4).
+Rewards are standardised (z-score) before the fit and mapped back (docs/algorithms.md §4).
 
 Example:
     >>> import jax.numpy as jnp

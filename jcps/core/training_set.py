@@ -1,4 +1,5 @@
-"""aC-REPS's training set: normalised rewards and a softmax draw (paper §3.3, §4; SPEC §5).
+"""aC-REPS's training set: normalised rewards and a softmax draw (paper §3.3, §4;
+docs/algorithms.md §5).
 
 r̄_i = (r_i − r̃(s_i)) / (V̂(s_i) − r̃(s_i)) maps the PUBSVE upper boundary V̂ onto 1
 and the SVR's typical reward level r̃ onto 0, so rewards of contexts of different
@@ -21,7 +22,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 
 def normalised_rewards(r, upper, level, mask) -> Float[Array, " n"]:
-    """r̄ = (r − r̃) / (V̂ − r̃), the denominator guarded from below (SPEC §5)."""
+    """r̄ = (r − r̃) / (V̂ − r̃), the denominator guarded from below (docs/algorithms.md §5)."""
     spread = jnp.max(jnp.where(mask, r, -jnp.inf)) - jnp.min(jnp.where(mask, r, jnp.inf))
     spread = jnp.where(jnp.isfinite(spread), spread, 0.0)
     floor = 1e-6 * spread + 1e-12

@@ -179,7 +179,7 @@ def _test(static: Static, task: Task, env: Env, state: RunState):
 
 
 def _sequential_episodes(static, task, env, hyper, state: RunState, key):
-    """Episode by episode: the selection picks each context (SPEC §6)."""
+    """Episode by episode: the selection picks each context (docs/algorithms.md §6)."""
     sel = selection.get(static.context_selection)
 
     def episode(sel_state, key_episode):

@@ -1,4 +1,4 @@
-"""PUBSVE's upper boundary V̂(s) over a run's history (paper §3.2; SPEC §3).
+"""PUBSVE's upper boundary V̂(s) over a run's history (paper §3.2; docs/algorithms.md §3).
 
 One model per run, refitted after every batch on the new samples plus the support
 vectors it carries: aC-REPS's reward normalisation and the active bandit's

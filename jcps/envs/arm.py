@@ -1,4 +1,4 @@
-"""Ball throwing with a 6-DOF arm: DMP joint targets, MuJoCo MJX physics (SPEC §7.3).
+"""Ball throwing with a 6-DOF arm: DMP joint targets, MuJoCo MJX physics (docs/algorithms.md §7.3).
 
 The arm (``jcps/envs/assets/arm6.xml``: shoulder yaw and pitch, elbow, three wrist
 joints, about 1 m of reach on a 1 m pedestal, facing +y) starts at rest in the

@@ -1,4 +1,4 @@
-"""Catapult on hilly terrain (da Silva et al. 2014; paper §4.2; SPEC §7.2).
+"""Catapult on hilly terrain (da Silva et al. 2014; paper §4.2; docs/algorithms.md §7.2).
 
 A drag-free shot from (0, 0) with angle θ and speed v follows
 y(x) = x tanθ − g x² / (2 v² cos²θ). The terrain is piecewise linear through

@@ -1,4 +1,4 @@
-"""Dynamical movement primitives in joint space (Ijspeert et al. 2013; SPEC §7.3).
+"""Dynamical movement primitives in joint space (Ijspeert et al. 2013; docs/algorithms.md §7.3).
 
 Transformation system, per joint, with the forcing term *without* the (g − y0)
 factor (as the authors' library does: with it, a joint whose start equals its

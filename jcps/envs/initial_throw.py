@@ -1,4 +1,4 @@
-"""The arm's initial throw: plain REPS into the middle of the target area (SPEC §7.3).
+"""The arm's initial throw: plain REPS into the middle of the target area (docs/algorithms.md §7.3).
 
 ``python -m jcps.envs.initial_throw`` learns DMP weights with non-contextual REPS (the
 C-REPS dual and weighted fit of this package with the constant feature alone)
@@ -50,7 +50,7 @@ def fit(
         keys = jax.random.split(key, n_samples)
         theta = jax.vmap(lambda k: policy.sample(k, state, phi[0], lo, hi))(keys)
         r = jax.vmap(env.reward_fn)(jnp.broadcast_to(target, (n_samples, 2)), theta)
-        sol, _ = creps.solve_dual(r, phi, mask, epsilon)
+        sol, _ = creps.solve_dual(r, phi, mask, epsilon, eta_floor="absolute")  # as stored
         new = policy.fit(phi, theta, sol.d, state, ridge=1e-10)
         # Σ collapses once the throw is good (few samples carry the weight): keep
         # the last factorable policy, as the runner does.

@@ -1,4 +1,4 @@
-"""Contextual BBOB Rastrigin (paper §4.1; SPEC §7.1).
+"""Contextual BBOB Rastrigin (paper §4.1; docs/algorithms.md §7.1).
 
 r(a, s) = −f3(a; x_opt = a_opt(s)) + sᵀ V s / (10 M),
 a_opt,i(s) = sᵀ W_i s / (100 M) + b_i,  s ∈ [−5, 5]^M,  a ∈ [−5, 5]^N.

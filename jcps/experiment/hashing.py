@@ -17,6 +17,56 @@ from pathlib import Path
 from jcps.experiment import config, results
 from jcps.experiment.provenance import git_commit, resolved_git
 
+# The traced values' defaults when hash scheme 2 began (a file leaves out what it
+# leaves at its default, so its hash does not see a default). A default changed since
+# is hashed for every configuration that leaves it at its default: a result computed
+# with the old default is never resumed as one of the new.
+HASHED_DEFAULTS = {
+    "sigma0": 1.0,
+    "ridge": 1e-4,  # 1e-10 since the defaults study (docs/tuning.md)
+    "ridge_constant": 1.0,
+    "epsilon": 1.0,
+    "eta_min": 1e-8,
+    "H": 100.0,
+    "gamma": 0.0,
+    "omega": 1.0,
+    "svr_C": 1.0,
+    "svr_epsilon": 0.1,
+    "ducb_gamma": 0.99,
+    "ducb_B": 10.0,
+    "ducb_xi": 1e-4,
+    "tau": 10.0,
+    "continuous_width": 100.0,
+}
+
+
+# Settings added since hash scheme 2 began, with the value that does what the code did
+# before they existed: hashed only where a configuration's value differs from it, so
+# that an experiment file that pins the old behaviour keeps its stored hashes.
+NEW_SETTINGS = {
+    "eta_floor": "absolute",  # the C-REPS dual's η_min, in reward units (the paper's)
+}
+
+
+def changed_defaults(exp: config.Experiment) -> dict:
+    """What ``exp`` leaves to a default that differs from the one its hash scheme began
+    with: traced values (``HASHED_DEFAULTS``; a value added since is hashed at its
+    default) and settings added since (``NEW_SETTINGS``)."""
+    from jcps.engine import schema
+
+    explicit = set(exp.hyper) | set(exp.grid)
+    out = {}
+    for name, value in schema.flat_hyper(schema.make_hyper()).items():
+        if name not in explicit and HASHED_DEFAULTS.get(name, None) != float(value):
+            out[name] = float(value)
+    comps, names = schema.components(), schema.flat_setting_names()
+    for name, before in NEW_SETTINGS.items():
+        group, field = names[name]
+        default = getattr(comps[group].settings(), field)
+        if name not in exp.algorithm and default != before:
+            out[name] = default
+    return out
+
 
 def switches(exp: config.Experiment, backend: str, method: str | None = None) -> dict:
     """The numerical switches that ``exp`` leaves to the backend, resolved: PUBSVE's
@@ -53,8 +103,15 @@ def _config_hash(
     payload = exp.resolved() | {"method": method, "update_every": update_every}
     # An explicit [algorithm] pubsve_impl is hashed as a switch (the same arrays as the
     # default that resolves to it), not as a setting.
-    payload["algorithm"] = {k: v for k, v in exp.algorithm.items() if k != "pubsve_impl"}
+    payload["algorithm"] = {
+        k: v
+        for k, v in exp.algorithm.items()
+        if k != "pubsve_impl" and not (k in NEW_SETTINGS and v == NEW_SETTINGS[k])
+    }
     payload["numerics"] = runner.numerics(exp.static(method, update_every))
+    defaults = changed_defaults(exp)
+    if defaults:
+        payload["defaults"] = defaults
     if n_devices != 1:
         payload["n_devices"] = n_devices
     if sw is not None:

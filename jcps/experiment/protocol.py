@@ -1,4 +1,4 @@
-"""The best-configuration protocol (SPEC §8) on a results folder's arrays: the error
+"""The best-configuration protocol (docs/algorithms.md §8) on a results folder's arrays: the error
 floor below which test errors are rounding, the median at the selection episode with
 its bootstrap confidence interval, ties broken by the area under the log error curve
 (``select``), how stable the pick is (``pick_stability``), and the tidy summary rows
@@ -55,12 +55,14 @@ def select(
     rng: np.random.Generator | None = None,
     floor: float = LOG_FLOOR,
 ) -> dict[str, np.ndarray]:
-    """The selection protocol of SPEC §8 over configurations of one method.
+    """The selection protocol of docs/algorithms.md §8 over configurations of one method.
 
     The best median error at ``chosen_at``; every configuration whose 95 % bootstrap
     CI of that median (runs resampled, the same resample for every configuration:
     they share seeds) overlaps the best one's is tied; ties go to the smallest
-    ``log_auc`` up to ``chosen_at``.
+    ``log_auc`` up to ``chosen_at``. A configuration with a non-finite test error
+    anywhere in its curves (NaN or ±inf: a run that broke down) is never the best nor
+    tied: NumPy's ``argmin`` would take a NaN median as the smallest.
 
     Args:
         curves: per configuration, (test errors [R, T], episodes [T]); the same R runs.
@@ -70,20 +72,27 @@ def select(
         floor: errors clip here (``error_floor``): below it they are rounding.
 
     Returns:
-        ``pick`` (index), ``median``, ``ci_low``, ``ci_high``, ``tied`` [C], ``auc`` [C].
+        ``pick`` (index; None where no configuration is finite), ``median``,
+        ``ci_low``, ``ci_high``, ``tied`` [C], ``auc`` [C] and ``finite`` [C] (every
+        test error of the configuration is finite).
     """
     rng = rng if rng is not None else np.random.default_rng(BOOT_SEED)
+    finite = np.array([bool(np.isfinite(err).all()) for err, _ in curves])
     at = np.stack([err[:, chosen_index(ep, chosen_at)] for err, ep in curves])  # [C, R]
     at = np.maximum(at, floor)
     median = np.median(at, axis=1)
     resample = rng.integers(0, at.shape[1], (n_boot, at.shape[1]))
     boot = np.median(at[:, resample], axis=2)  # [C, B]
     ci_low, ci_high = np.percentile(boot, [2.5, 97.5], axis=1)
-    best = int(np.argmin(median))
-    tied = ci_low <= ci_high[best]
     auc = np.array([log_auc(err, ep, chosen_at, floor) for err, ep in curves])
-    pick = int(np.argmin(np.where(tied, auc, np.inf)))
-    return dict(pick=pick, median=median, ci_low=ci_low, ci_high=ci_high, tied=tied, auc=auc)
+    pick, tied = None, np.zeros(len(curves), bool)
+    if finite.any():
+        best = int(np.argmin(np.where(finite, median, np.inf)))
+        tied = finite & (ci_low <= ci_high[best])
+        pick = int(np.argmin(np.where(tied, auc, np.inf)))
+    return dict(
+        pick=pick, median=median, ci_low=ci_low, ci_high=ci_high, tied=tied, auc=auc, finite=finite
+    )
 
 
 def pick_stability(
@@ -95,7 +104,13 @@ def pick_stability(
     floor: float = LOG_FLOOR,
 ) -> float:
     """How often ``select`` on runs resampled with replacement picks the configuration
-    it picks on all runs (a bootstrap over runs of the whole protocol)."""
+    it picks on all runs (a bootstrap over runs of the whole protocol); NaN where no
+    configuration is finite (nothing is picked). A configuration with a non-finite
+    error is left out of every replicate too, not only of those that draw its broken
+    run (it is no candidate: ``select``); the pick is the same without it."""
+    curves = [(e, ep) for e, ep in curves if np.isfinite(e).all()]
+    if not curves:
+        return float("nan")
     rng = np.random.default_rng(seed)
     pick = select(curves, chosen_at, rng=np.random.default_rng(seed), floor=floor)["pick"]
     R = curves[0][0].shape[0]
@@ -156,5 +171,19 @@ def summarise(manifest: dict, runs: dict) -> list[dict]:
 
 
 def best_configuration(rows: list[dict], method: str) -> dict:
-    """The row of ``method`` that the selection protocol picks (``select``)."""
-    return next(r for r in rows if r["method"] == method and r["best"])
+    """The row of ``method`` that the selection protocol picks (``select``).
+
+    Raises ValueError where there is none: ``method`` has no rows, or none with finite
+    errors (a row marked best whose median or log-area is not finite, as summaries
+    written before ``select`` skipped non-finite configurations may hold, is no pick).
+    """
+    mine = [r for r in rows if r["method"] == method]
+    for r in mine:
+        if r["best"] and np.isfinite(r["chosen_median"]) and np.isfinite(r["log_auc"]):
+            return r
+    if not mine:
+        raise ValueError(f"no configuration of {method!r} in the summary rows")
+    raise ValueError(
+        f"no configuration of {method!r} has finite test errors ({len(mine)} rows): "
+        "the selection protocol picks none"
+    )

@@ -9,6 +9,13 @@ folder (see ``jcps.experiment.results``), written atomically; ``--resume`` skips
 configurations: those whose stored configuration hash is current
 (``jcps.experiment.hashing``). The manifest records the code, packages and host
 (``jcps.experiment.provenance``).
+
+Nothing is allocated or compiled before the experiment is checked: its keys and sizes
+(``jcps.experiment.config``, the planned memory against the host's and, once JAX has
+started, against a GPU's own), the results folder (writable; no folder where a results
+file goes; an earlier manifest that is a results manifest). The command line prints
+each refusal as one ``error:`` line and exits 2; ``--set section.key=value`` and
+``--seed`` override the file (``--help``).
 """
 
 from __future__ import annotations
@@ -63,6 +70,33 @@ def check_writable(out: Path) -> None:
         (out / ".write-probe").unlink()
     except OSError as err:
         raise ValueError(f"results folder {out} is not writable: {err}") from None
+
+
+def check_outputs(exp: config.Experiment, out: Path) -> None:
+    """Raise ValueError naming the first file the sweep will write into ``out`` (a
+    configuration's ``.npz``, the manifest, the test grid, the summary) that exists
+    as something other than a file (a folder): before anything is compiled, not when
+    its results are written."""
+    written = [results.config_file(m, ue) for m in exp.methods for ue in exp.update_every]
+    for name in [*written, "manifest.json", "test_contexts.npz", "summary.csv"]:
+        path = out / name
+        if path.exists() and not path.is_file():
+            kind = "a directory" if path.is_dir() else "not a regular file"
+            raise ValueError(
+                f"{path} is {kind}, where the sweep writes a results file: move it away, "
+                "or choose another --out"
+            )
+
+
+def device_memory_limit(device) -> int | None:
+    """The bytes a device gives this process (a GPU's ``bytes_limit``); None where it
+    does not say (CPUs: their runs use the host's memory)."""
+    try:
+        stats = device.memory_stats() or {}
+    except Exception:  # not every backend reports
+        return None
+    limit = stats.get("bytes_limit")
+    return None if limit is None else int(limit)
 
 
 def run_experiment(
@@ -183,6 +217,7 @@ def _earlier(manifest: dict, path: Path, resume: bool) -> dict:
                 f"{path} is unreadable ({err}); rebuilding it from the configuration files",
                 stacklevel=3,
             )
+    _check_manifest(earlier, path)
     if earlier:
         manifest["configurations"] = earlier.get("configurations", {})
         if "last_sweep" in earlier:  # kept until a sweep here runs something
@@ -190,6 +225,26 @@ def _earlier(manifest: dict, path: Path, resume: bool) -> dict:
         for entry in manifest["configurations"].values():  # written before it was recorded
             entry.setdefault("device", earlier.get("device", {}).get("kind", "unknown"))
     return earlier
+
+
+def _check_manifest(earlier, path: Path) -> None:
+    """An earlier manifest is a JSON object whose ``configurations`` map file names to
+    objects; anything else (valid JSON of another shape) raises ValueError naming it:
+    a file that is no manifest of this sweep is not overwritten."""
+    entries = earlier.get("configurations", {}) if isinstance(earlier, dict) else None
+    what = None
+    if not isinstance(earlier, dict):
+        what = f"a JSON {type(earlier).__name__}, not an object"
+    elif not isinstance(entries, dict):
+        what = f"its 'configurations' is a {type(entries).__name__}, not an object"
+    elif not all(isinstance(e, dict) for e in entries.values()):
+        what = "an entry of its 'configurations' is not an object"
+    elif not isinstance(earlier.get("device", {}), dict):
+        what = "its 'device' is not an object"
+    if what:
+        raise ValueError(
+            f"{path} is no results manifest ({what}): move it away, or choose another --out"
+        )
 
 
 def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: int, backend: str):
@@ -293,6 +348,7 @@ def start_experiment(
     out = Path(out)
     if jax.process_index() == 0:  # one process writes (several may share the folder)
         check_writable(out)
+        check_outputs(exp, out)
         for stale in out.glob(".*.tmp"):  # a write cut short by a kill: never a result
             stale.unlink(missing_ok=True)
     else:
@@ -314,6 +370,10 @@ def start_experiment(
             f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
             stacklevel=2,
         )
+    # The planned memory against the device's own (a GPU's; a CPU's runs share the
+    # host's memory: all of a call's runs count there), before anything is allocated.
+    limit = device_memory_limit(devices[0])
+    config.check_memory(exp, n_devices=n_dev if limit else 1, device_limit=limit)
     lay = _layout(exp, n_dev)
     mesh = Mesh(np.array(devices), ("runs",))
     with jax.enable_x64(exp.dtype == "float64"):
@@ -378,12 +438,20 @@ class _Sweep(NamedTuple):
 
         t_sweep = time.perf_counter()
         show = progress and self.writer
+        if show and not self.todo:
+            # Nothing left to run (a finished sweep resumed): one line. A bar would print
+            # its full state twice, when it opens and when it closes.
+            print(
+                f"{self.exp.name}: {self.n_skipped}/{self.n_skipped} configurations "
+                f"already in {self.out} (resumed)",
+                file=sys.stderr,
+            )
         bar = tqdm(
             total=len(self.todo) + self.n_skipped,
             initial=self.n_skipped,
             desc=self.exp.name,
             unit="config",
-            disable=not show,
+            disable=not show or not self.todo,
             file=sys.stderr,
         )
         for item, future in zip(self.todo, self.futures, strict=True):
@@ -563,17 +631,36 @@ def print_summary(manifest: dict, rows: list[dict]) -> None:
         )
 
 
-def main(argv: list[str] | None = None) -> int:
+_SET_HELP = (
+    "override a key of the experiment file (repeatable), after --profile: KEY is an "
+    "[experiment] key (n_runs=4, seed=3) or SECTION.KEY with SECTION one of "
+    f"{', '.join(config.SET_SECTIONS)} (hyper.epsilon=0.5, grid.epsilon=[0.5,1.0], "
+    "algorithm.pubsve_capacity=128, env.n_test=11); VALUE is a TOML literal (4, 0.5, "
+    '[1, 2], true, "text"), else taken as text (dtype=float64). A set [algorithm] or '
+    "[grid] key replaces the profile's; hyper.KEY also drops KEY's [grid] axis"
+)
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m jcps.sweep",
+        prog="jcps sweep",
         description="Run the grid search of an experiment file (vmapped over seeds and "
-        "traced hyperparameters, one compilation per shape) and write a results folder.",
+        "traced hyperparameters, one compilation per shape) and write a results folder. "
+        "Every key and size is checked first (the planned memory against this "
+        "machine's: JCPS_MEMORY_BYTES sets another budget); errors print one "
+        "'error:' line and exit 2.",
     )
     parser.add_argument("experiment", help="the experiment's TOML file")
     parser.add_argument("--profile", help="a [profile.X] table of the file (quick, paper, ...)")
     parser.add_argument("--runs", type=int, help="override [experiment] n_runs")
     parser.add_argument("--episodes", type=int, help="override [experiment] n_episodes")
     parser.add_argument("--chosen-at", type=int, help="override [experiment] chosen_at")
+    parser.add_argument(
+        "--seed", type=int, help="override [experiment] seed (0 ... 2**32 - 1: the runs' keys)"
+    )
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", dest="sets", help=_SET_HELP
+    )
     parser.add_argument("--out", help="results folder (default results/<name>)")
     parser.add_argument("--resume", action="store_true", help="skip finished configurations")
     parser.add_argument(
@@ -598,20 +685,51 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--coordinator", help="host:port of process 0 (with --distributed)")
     parser.add_argument("--num-processes", type=int, help="processes in all (with --distributed)")
     parser.add_argument("--process-id", type=int, help="this process's index (with --distributed)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _load(args) -> config.Experiment:
+    """The experiment of the command line: the file, its profile, --set and the flags."""
+    sets = dict(config.parse_assignment(text) for text in args.sets)
+    exp = config.load(
+        args.experiment,
+        profile=args.profile,
+        sets=sets,
+        n_runs=args.runs,
+        n_episodes=args.episodes,
+        chosen_at=args.chosen_at,
+        seed=args.seed,
+    )
+    return exp.with_algorithm(pubsve_impl=args.pubsve_impl) if args.pubsve_impl else exp
+
+
+def _verify(exp: config.Experiment, out: Path) -> int:
+    """--verify: each configuration of ``out`` current or stale (1 line each)."""
+    path = out / "manifest.json"
+    if not path.is_file():
+        print(f"error: {path} is not there: nothing to verify", file=sys.stderr)
+        return 2
     try:
-        exp = config.load(
-            args.experiment,
-            profile=args.profile,
-            n_runs=args.runs,
-            n_episodes=args.episodes,
-            chosen_at=args.chosen_at,
-        )
+        _check_manifest(results.load_json(path), path)
+        found = verify_numerics(exp, out)
+    except (OSError, ValueError) as err:  # the manifest's or a configuration file's
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for name, ok in found.items():
+        print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
+    git = results.load_json(path).get("git", {})
+    if "recorded" in git:
+        print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        exp = _load(args)
     except config.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if args.pubsve_impl:
-        exp = exp.with_algorithm(pubsve_impl=args.pubsve_impl)
     out = Path(args.out) if args.out else Path("results") / exp.name
     if args.distributed:
         import jax
@@ -624,17 +742,12 @@ def main(argv: list[str] | None = None) -> int:
             process_id=args.process_id,
         )
     if args.verify:
-        for name, ok in verify_numerics(exp, out).items():
-            print(f"{name}: {'current solvers' if ok else 'STALE (older solvers or settings)'}")
-        git = results.load_json(Path(out) / "manifest.json").get("git", {})
-        if "recorded" in git:
-            print(f"code: clean commit {git['commit'][:10]} ({git['resolved_how']})")
-        return 0
+        return _verify(exp, out)
     message = f"\ninterrupted: finished configurations are in {out} (--resume)"
     restore = _exit_on_ctrl_c(message)
     try:
         run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
-    except ValueError as err:
+    except (ValueError, OSError) as err:  # ConfigError included: the device's memory
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,5 +1,5 @@
 """aC-CMA-ES, variant (a): C-CMA-ES ranking the last N episodes by the normalised
-reward r̄ = (r − r̃(s)) / (V̂(s) − r̃(s)) of aC-REPS (SPEC §5, §9) instead of the
+reward r̄ = (r − r̃(s)) / (V̂(s) − r̃(s)) of aC-REPS (docs/algorithms.md §5, §9) instead of the
 polynomial baseline's advantage. V̂ is PUBSVE's upper boundary, r̃ the SVR's reward
 level (refitted as in aC-REPS). Variant (b), ``accmaes_draw``, also draws the N
 samples from the whole history by aC-REPS's softmax.

@@ -1,5 +1,5 @@
 """aC-CMA-ES, variant (b): as ``accmaes``, and the N samples are drawn from the whole
-history by aC-REPS's softmax over r̄ (SPEC §5) instead of being the last N."""
+history by aC-REPS's softmax over r̄ (docs/algorithms.md §5) instead of being the last N."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""aC-REPS (paper §4; SPEC §5) as a method: C-REPS on a training set of N_upd samples
+"""aC-REPS (paper §4; docs/algorithms.md §5) as a method: C-REPS on a training set of N_upd samples
 drawn from the whole history by a softmax over normalised rewards.
 
 r̄ = (r − r̃(s)) / (V̂(s) − r̃(s)): V̂ is PUBSVE's upper boundary (fitted by the runner,
@@ -84,7 +84,7 @@ def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tup
 
 
 def normalised_rewards(static: Static, hyper: Hyper, state, batch: Batch, key):
-    """r̄ of every history row (SPEC §5) after the SVR's refit on its reservoir.
+    """r̄ of every history row (docs/algorithms.md §5) after the SVR's refit on its reservoir.
 
     ``state`` has ``svr_index`` and ``svr_beta`` (aC-REPS's, or any method that keeps
     them). Returns r̄ [cap], which rows are real finite episodes, and the SVR's new

@@ -1,6 +1,6 @@
 """C-CMA-ES: contextual covariance matrix adaptation (Abdolmaleki et al. 2017, IJCAI,
 "Contextual Covariance Matrix Adaptation Evolution Strategies"), in the variant of
-the authors' library, as ``../shared/SPEC.md`` §9 fixes it.
+the authors' library, as docs/algorithms.md §9 fixes it.
 
 The training set is the last N = ``update_every`` episodes. Advantages are rewards
 minus a context-dependent baseline (ridge regression on the degree-2 polynomial
@@ -37,7 +37,7 @@ from jcps.core.kernels import full_precision
 from jcps.core.params import Hyper, Params, Static
 
 VERSION = 1  # bumped when a change of code alters this update's results
-STEP_CAP = 0.6  # log of the largest step-size factor per update (SPEC §9 step 8)
+STEP_CAP = 0.6  # log of the largest step-size factor per update (docs/algorithms.md §9 step 8)
 
 
 class State(NamedTuple):
@@ -71,7 +71,7 @@ class Constants(NamedTuple):
 
 
 def constants(n: int, M: int, N: int) -> Constants:
-    """Weights and learning rates from the total dimension D = n + M (SPEC §9)."""
+    """Weights and learning rates from the total dimension D = n + M (docs/algorithms.md §9)."""
     D, mu = n + M, N // 2
     k = np.arange(1, N + 1)
     w = np.where(k <= mu, np.log(mu + 0.5) - np.log(k), 0.0)
@@ -143,7 +143,7 @@ def cma_update(
     mask: Bool[Array, " N"],
     score: Float[Array, " N"],
 ) -> tuple[State, Info]:
-    """SPEC §9's steps 2–8 on history rows ``idx`` ranked by ``score`` (higher is
+    """docs/algorithms.md §9's steps 2–8 on history rows ``idx`` ranked by ``score`` (higher is
     better; masked rows get no weight). A non-finite result keeps the old state."""
     h, W = batch.history, state.policy.W
     n, N = W.shape[0], idx.shape[0]

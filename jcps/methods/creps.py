@@ -1,6 +1,6 @@
-"""C-REPS (Kupcsik et al. 2013; paper §3.1; SPEC §2) as a method: train on the last
+"""C-REPS (Kupcsik et al. 2013; paper §3.1; docs/algorithms.md §2) as a method: train on the last
 N_upd samples (a sliding window over the history), solve the dual, refit the
-linear-Gaussian policy by weighted maximum likelihood (SPEC §1).
+linear-Gaussian policy by weighted maximum likelihood (docs/algorithms.md §1).
 
 ``reps_update`` is the step that every REPS variant shares once its training set is
 chosen: aC-REPS calls it with its own training set.
@@ -59,7 +59,7 @@ def init(static: Static, hyper: Hyper, task: Task) -> State:
 
 
 def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tuple[State, Info]:
-    """The last N_upd samples as the training set (SPEC §2), then ``reps_update``."""
+    """The last N_upd samples as the training set (docs/algorithms.md §2), then ``reps_update``."""
     h, n_upd = batch.history, static.n_samples_per_update
     start = jnp.maximum(h.n - n_upd, 0)
     idx = start + jnp.arange(n_upd, dtype=jnp.int32)
@@ -85,7 +85,9 @@ def reps_update(
     r_t = jnp.where(mask, r_t, 0.0)
     phi_t = jax.vmap(lambda s: features.apply(static.features, batch.feature_params, s))(s_t)
     c = hyper.creps
-    sol, info = creps.solve_dual(r_t, phi_t, mask, c.epsilon, c.eta_min, static.creps.dual_iters)
+    sol, info = creps.solve_dual(
+        r_t, phi_t, mask, c.epsilon, c.eta_min, static.creps.dual_iters, static.creps.eta_floor
+    )
     p = hyper.policy
     fitted = policy.fit(
         phi_t, theta_t, sol.d, old, p.ridge, static.policy.covariance_mean, p.ridge_constant

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jcps.paper.claims_grid import best_claims, faster_claim
+from jcps.paper.claims_grid import best_claims, faster_claim, grid_best_claims
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import CONVERGED, DIVERGED, diverged, first_below, fmt_p, wilcoxon
 from jcps.paper.verdicts import (
@@ -34,7 +34,8 @@ def fig2_claims(root: Path, studies: Path | None) -> list[dict]:
     exp = Experiment(root / "rastrigin")
     missing = exp.missing()
     if missing:
-        return [not_tested("Fig. 2", f"fig2_{k}", w, missing) for k, w in words.items()]
+        out = [not_tested("Fig. 2", f"fig2_{k}", w, missing) for k, w in words.items()]
+        return out + grid_best_claims(exp, "Fig. 2")
     a, c = exp.best("acreps"), exp.best("creps")
     ea, _ = exp.curve(a)
     ec, _ = exp.curve(c)

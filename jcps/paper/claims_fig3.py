@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jcps.paper.claims_grid import best_claims
+from jcps.paper.claims_grid import best_claims, grid_best_claims
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import fmt_p, holm_worse, marks, mcnemar_greater, wilcoxon_tables
 from jcps.paper.verdicts import claim, not_tested, verdict_stall, verdict_tables
@@ -97,6 +97,7 @@ def fig3_claims(root: Path, studies: Path | None = None) -> list[dict]:
         return [
             not_tested("Fig. 3b", "fig3b_wilcoxon", WORDS_B, missing),
             not_tested("Fig. 3c", "fig3c_stall", WORDS_C, missing),
+            *grid_best_claims(exp, "Fig. 3"),
         ]
     out = [tables_claim(exp, studies), stall_claim(exp)]
     return out + best_claims(exp, "Fig. 3")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jcps.paper.claims_grid import best_claims
+from jcps.paper.claims_grid import best_claims, grid_best_claims
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import ALPHA, bootstrap_iqr_difference, fmt_p, iqr, per_run_auc, wilcoxon
 from jcps.paper.verdicts import claim, not_tested, verdict_arm
@@ -21,9 +21,9 @@ def fig4_claims(root: Path) -> list[dict]:
     exp = Experiment(root / "arm")
     missing = exp.missing()
     if missing:
-        return [not_tested("Fig. 4", "fig4_arm", words, missing)] + [
-            not_tested("Fig. 4", f"best_arm_{m}", f"the best {label} configuration", missing)
-            for m, label in (("creps", "C-REPS"), ("acreps", "aC-REPS"))
+        return [
+            not_tested("Fig. 4", "fig4_arm", words, missing),
+            *grid_best_claims(exp, "Fig. 4"),
         ]
     a, c = exp.best("acreps"), exp.best("creps")
     x, y = per_run_auc(exp, a), per_run_auc(exp, c)

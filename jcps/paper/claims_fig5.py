@@ -8,19 +8,28 @@ from pathlib import Path
 import numpy as np
 
 from jcps.experiment import results
+from jcps.paper.results_folder import input_problem
 from jcps.paper.stats import REGIONS, fmt_p, region_errors, wilcoxon, window_mean
 from jcps.paper.verdicts import claim, not_tested, verdict_better, verdict_equal, verdict_hill
 
+SELECTIONS = ("+active", "+round_robin")  # Fig. 5 compares these two configurations
+
 
 def active_comparison(folder: Path) -> dict | None:
-    """Fig. 5's statistics for one results folder (active vs round robin)."""
+    """Fig. 5's statistics for one results folder (active vs round robin); None where
+    the folder holds no such pair; ``{"problem": why}`` where their files are missing
+    or unreadable or their errors not finite (``input_problem``)."""
     if not (folder / "manifest.json").exists():
         return None
     manifest, runs = results.load_runs(folder)
-    act = next((v for (m, _), v in runs.items() if m.endswith("+active")), None)
-    rr = next((v for (m, _), v in runs.items() if m.endswith("+round_robin")), None)
-    if act is None or rr is None:
+    listed = manifest["config"]["methods"]
+    pair = tuple(next((m for m in listed if m.endswith(s)), None) for s in SELECTIONS)
+    if None in pair:
         return None
+    if problem := input_problem(manifest, runs, pair, ("test_error", "final_context_errors")):
+        return {"problem": problem}
+    act = next(v for (m, _), v in runs.items() if m == pair[0])
+    rr = next(v for (m, _), v in runs.items() if m == pair[1])
     out = {"n": int(act["test_error"].shape[1]), "points": []}
     traced = [k for k in manifest["config"]["grid"] if k != "update_every"]
     for g in range(act["test_error"].shape[0]):
@@ -79,11 +88,9 @@ def fig5_claims(root: Path, studies: Path | None) -> list[dict]:
         "behind the hill (s ∈ [5, 7])",
     }
     comp = active_comparison(root / "catapult_active")
-    if comp is None:
-        return [
-            not_tested("Fig. 5", f"fig5_{k}", w, "no catapult_active results")
-            for k, w in words.items()
-        ]
+    if comp is None or "problem" in comp:
+        why = "no catapult_active results" if comp is None else f"incomplete: {comp['problem']}"
+        return [not_tested("Fig. 5", f"fig5_{k}", w, why) for k, w in words.items()]
     pt, n = comp["points"][0], comp["n"]
     cfg = "C-REPS (update every 200, ε = 2), D-UCB (γ = 0.99, B = 10, ξ = 1e-4) vs round robin"
     hill = pt["regions"]["[5, 7]"]

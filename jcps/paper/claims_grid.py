@@ -26,7 +26,7 @@ from jcps.paper.verdicts import (
     verdict_better,
 )
 
-# The paper's best configurations (update_every, ε), SPEC §8.
+# The paper's best configurations (update_every, ε), docs/algorithms.md §8.
 PAPER_BEST = {
     "rastrigin": {"creps": (200, 1.0), "acreps": (100, 2.0)},
     "catapult": {"creps": (200, 0.5), "acreps": (200, 0.2)},
@@ -35,7 +35,10 @@ PAPER_BEST = {
 
 
 def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool) -> dict:
-    """aC-REPS's pick against C-REPS's: per-run area under the log error up to chosen_at."""
+    """aC-REPS's pick against C-REPS's: per-run area under the log error up to chosen_at
+    (not tested where their results are incomplete: ``Experiment.problems``)."""
+    if problem := exp.problems(("creps", "acreps")):
+        return not_tested(figure, key, paper, f"incomplete results: {problem}")
     a, c = exp.best("acreps"), exp.best("creps")
     x, y = per_run_auc(exp, a), per_run_auc(exp, c)
     p, diff = wilcoxon(x, y), float(np.median(x - y))
@@ -70,10 +73,36 @@ def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool)
     )
 
 
+def best_words(env: str, method: str) -> str:
+    """The paper's words for its best configuration of ``method`` on ``env``."""
+    ue, eps = PAPER_BEST[env][method]
+    return f"the best {names.label(method)} configuration is update every {ue}, ε = {eps:g}"
+
+
+def best_not_tested(env: str, figure: str, why: str) -> list[dict]:
+    """``best_claims``' rows where the grid cannot be tested (``Experiment.missing``)."""
+    return [
+        not_tested(figure, f"best_{env}_{m}", best_words(env, m), why) for m in ("creps", "acreps")
+    ]
+
+
+def grid_best_claims(exp: Experiment, figure: str) -> list[dict]:
+    """``best_claims``, unless nothing of the grid can be tested (stale results, a
+    method without any: ``Experiment.blocked``); each method's pick is judged on its
+    own configurations' files, so one method's missing file leaves the other's claim."""
+    if blocked := exp.blocked():
+        return best_not_tested(exp.cfg["env"], figure, blocked)
+    return best_claims(exp, figure)
+
+
 def best_claims(exp: Experiment, figure: str) -> list[dict]:
     out = []
     stability = {}
     for method in ("creps", "acreps"):
+        key, words = f"best_{exp.cfg['env']}_{method}", best_words(exp.cfg["env"], method)
+        if problem := exp.problems((method,)):  # a pick among what is there: no pick
+            out.append(not_tested(figure, key, words, f"incomplete results: {problem}"))
+            continue
         rows = exp.method_rows(method)
         curves = [exp.curve(r) for r in rows]
         stability[method] = results.pick_stability(curves, exp.cfg["chosen_at"], floor=exp.floor)
@@ -82,11 +111,9 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
         paper_row = next(
             (r for r in rows if r["update_every"] == ue and r.get("epsilon") == eps), None
         )
-        label = names.label(method)
-        words = f"the best {label} configuration is update every {ue}, ε = {eps:g}"
         if paper_row is None:
             why = "not run yet" if ue in exp.cfg["grid"]["update_every"] else "not in the grid"
-            out.append(not_tested(figure, f"best_{exp.cfg['env']}_{method}", words, why))
+            out.append(not_tested(figure, key, words, why))
             continue
         tied = [exp.describe(r).split(" (")[1].rstrip(")") for r in rows if r["tied"]]
         verdict, rule = verdict_best(paper_row is pick, paper_row["tied"]), verdict_best.__doc__
@@ -100,7 +127,7 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
         out.append(
             claim(
                 figure,
-                f"best_{exp.cfg['env']}_{method}",
+                key,
                 words,
                 f"pick: {exp.describe(pick)}, median {pick['chosen_median']:.3g} at "
                 f"{pick['chosen_at']:,}; the paper's: median {paper_row['chosen_median']:.3g} "

@@ -71,10 +71,14 @@ def _scale_note(manifest: dict) -> str:
         note += " — the paper's scale, run on the CPU"
     else:
         note += f" — {manifest.get('device', {}).get('kind', 'GPU')}"
-    expected = len(cfg["methods"]) * len(cfg["grid"]["update_every"])
-    done = len(manifest.get("configurations", {}))
-    if done < expected:
-        note += f"\nincomplete grid: {done} of {expected} (method, update_every) configurations"
+    if "files" in manifest:  # read by results.load_runs: the files, by name
+        if missing := results.files_note(manifest["files"]):
+            note += f"\nincomplete grid: {missing}"
+    else:
+        expected = len(cfg["methods"]) * len(cfg["grid"]["update_every"])
+        done = len(manifest.get("configurations", {}))
+        if done < expected:
+            note += f"\nincomplete grid: {done} of {expected} (method, update_every) configurations"
     return note + "\n" + _provenance_note(manifest)
 
 
@@ -397,7 +401,7 @@ def _throw_rows(folder: Path, d: dict) -> tuple[list | None, str]:
             f" (final test error {best['final_test_error']:.3f} m)"
         )
         if (Path(folder) / "manifest.json").exists():
-            title += "\n" + _scale_note(results.load_json(Path(folder) / "manifest.json"))
+            title += "\n" + _scale_note(results.read_manifest(Path(folder) / "manifest.json"))
     return rows, title
 
 

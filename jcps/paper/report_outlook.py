@@ -1,6 +1,6 @@
 """The report's outlook section (issue 19): PUBSVE with C-CMA-ES.
 
-Reads ``<root>/<env>_cmaes`` (C-CMA-ES, aC-CMA-ES variants (a) and (b); SPEC §9)
+Reads ``<root>/<env>_cmaes`` (C-CMA-ES, aC-CMA-ES variants (a) and (b); docs/algorithms.md §9)
 beside ``<root>/<env>`` (C-REPS, aC-REPS) for the Rastrigin and the catapult. Every
 comparison is paired by seed: the experiments share ``seed`` and runs, so run i of
 one folder and run i of the other start from the same key. NumPy and SciPy only.
@@ -70,6 +70,10 @@ def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
             "configuration (issue 19)"
         ),
     )
+    inputs = ((cma, "ccmaes"), (reps, "creps"))
+    problems = [f"{e.folder.name}: {x}" for e, m in inputs if (x := e.problems((m,)))]
+    if problems:
+        return not_tested(FIGURE, key, paper, "incomplete results: " + "; ".join(problems))
     a, c = cma.best("ccmaes"), reps.best("creps")
     if a is None or c is None:
         return not_tested(FIGURE, key, paper, "no C-CMA-ES or C-REPS results")
@@ -113,6 +117,9 @@ def variant_claims(cma: Experiment) -> list[dict]:
             f"{names.label(v)} learns faster than C-CMA-ES on the {env} (log-area up to "
             "chosen_at) and is nowhere worse at the final episode"
         )
+        if problem := cma.problems(("ccmaes", v)):
+            out.append(not_tested(FIGURE, key, paper, f"incomplete results: {problem}"))
+            continue
         pick = cma.best(v)
         if pick is None or base is None:
             out.append(not_tested(FIGURE, key, paper, f"no {v} or ccmaes results"))

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from jcps.experiment import names, results
+from jcps.paper.results_folder import input_problem
 from jcps.paper.stats import ALPHA, REGIONS, fmt_p, region_errors, wilcoxon, window_mean
 from jcps.paper.verdicts import NOT_REPRODUCED, REPRODUCED, claim, not_tested
 
@@ -39,7 +40,10 @@ def comparison(folder: Path) -> dict | None:
     2,000 episodes' mean, per-region final errors; and the paired tests of ``PAIRS``."""
     if not (folder / "manifest.json").exists():
         return None
-    manifest, runs = results.load_runs(folder)
+    return _comparison(folder, *results.load_runs(folder))
+
+
+def _comparison(folder: Path, manifest: dict, runs: dict) -> dict:
     catapult = manifest["config"]["env"] == "catapult"
     # Errors below the floor are float32 rounding: tests must not read them as results.
     floor = manifest["error_floor"]
@@ -107,46 +111,63 @@ def _verdict_gain(p: float, diff: float) -> str:
 
 
 def claims(root: Path) -> list[dict]:
-    """One claim per environment and base method: continuous beats D-UCB."""
+    """One claim per environment and base method: continuous beats D-UCB; "not
+    tested" where the two configurations' files are missing or unreadable or their
+    errors not finite."""
     out = []
     for folder in FOLDERS:
-        comp = comparison(Path(root) / folder)
-        if comp is None:
+        path = Path(root) / folder
+        if not (path / "manifest.json").exists():
             continue
-        for t in comp["tests"]:
-            if (t["challenger"], t["reference"]) != ("continuous", "active"):
-                continue
-            key = f"continuous_{comp['env']}_{t['method']}"
+        manifest, runs = results.load_runs(path)
+        comp = _comparison(path, manifest, runs)
+        listed = {_selection(m) for m in manifest["config"]["methods"]}
+        metrics = ("test_error", "final_context_errors")[: 1 + (comp["env"] == "catapult")]
+        for base in sorted(b for b, c in listed if c == "continuous" and (b, "active") in listed):
+            key = f"continuous_{comp['env']}_{base}"
             paper = (
-                f"continuous context selection learns {names.label(t['method'])} on the "
+                f"continuous context selection learns {names.label(base)} on the "
                 f"{comp['env']} better than D-UCB over fixed training contexts (issue 20)"
             )
-            rows = {r["selection"]: r for r in comp["rows"] if r["method"] == t["method"]}
-            c, a = rows["continuous"], rows["active"]
-            stat = (
-                f"final error {c['final_mean']:.4g} ± {c['final_se']:.2g} (continuous) vs "
-                f"{a['final_mean']:.4g} ± {a['final_se']:.2g} (D-UCB), mean ± s.e.; paired "
-                f"difference median {t['final_diff_median']:.3g}, mean {t['final_diff_mean']:.3g}; "
-                f"runs above 0.1: {c['above_0.1']} vs {a['above_0.1']} of {c['n']}"
+            pair = (f"{base}+continuous", f"{base}+active")
+            if problem := input_problem(manifest, runs, pair, metrics):
+                out.append(not_tested(FIGURE, key, paper, f"incomplete: {problem}"))
+                continue
+            test = next(
+                t
+                for t in comp["tests"]
+                if t["method"] == base
+                and (t["challenger"], t["reference"]) == ("continuous", "active")
             )
-            out.append(
-                claim(
-                    FIGURE,
-                    key,
-                    paper,
-                    stat,
-                    f"Wilcoxon {fmt_p(t['final_p'])}; last 2,000: {fmt_p(t['last_2000_p'])}",
-                    t["n"],
-                    f"{t['method']}+continuous vs {t['method']}+active",
-                    folder,
-                    _verdict_gain(t["final_p"], t["final_diff_median"] or t["final_diff_mean"]),
-                    _verdict_gain.__doc__,
-                    pairs=t["n"],
-                )
-            )
+            out.append(_gain_claim(comp, test, key, paper, folder))
     if not out:
         out.append(not_tested(FIGURE, "continuous", "continuous context selection", "no results"))
     return out
+
+
+def _gain_claim(comp: dict, t: dict, key: str, paper: str, folder: str) -> dict:
+    """The claim of one base method's continuous selection against its D-UCB."""
+    rows = {r["selection"]: r for r in comp["rows"] if r["method"] == t["method"]}
+    c, a = rows["continuous"], rows["active"]
+    stat = (
+        f"final error {c['final_mean']:.4g} ± {c['final_se']:.2g} (continuous) vs "
+        f"{a['final_mean']:.4g} ± {a['final_se']:.2g} (D-UCB), mean ± s.e.; paired "
+        f"difference median {t['final_diff_median']:.3g}, mean {t['final_diff_mean']:.3g}; "
+        f"runs above 0.1: {c['above_0.1']} vs {a['above_0.1']} of {c['n']}"
+    )
+    return claim(
+        FIGURE,
+        key,
+        paper,
+        stat,
+        f"Wilcoxon {fmt_p(t['final_p'])}; last 2,000: {fmt_p(t['last_2000_p'])}",
+        t["n"],
+        f"{t['method']}+continuous vs {t['method']}+active",
+        folder,
+        _verdict_gain(t["final_p"], t["final_diff_median"] or t["final_diff_mean"]),
+        _verdict_gain.__doc__,
+        pairs=t["n"],
+    )
 
 
 def tables(root: Path) -> dict:

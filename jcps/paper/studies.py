@@ -28,7 +28,7 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
     for name, what in FIG5_STUDIES.items():
         folder = root / name if name == "catapult_active" else (studies or root) / name
         comp = active_comparison(folder)
-        if comp is None:
+        if comp is None or "problem" in comp:  # the provenance table names what is wrong
             continue
         for pt in comp["points"]:
             extra = {k: v for k, v in pt.items() if k in ("gamma", "ducb_B")}
@@ -55,7 +55,7 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
 
 
 def _batch_of(folder: Path, name: str) -> int | None:
-    entry = results.load_json(folder / "manifest.json").get("configurations", {}).get(name, {})
+    entry = results.read_manifest(folder / "manifest.json").get("configurations", {}).get(name, {})
     return entry.get("n_runs_total")
 
 

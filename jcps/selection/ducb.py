@@ -1,4 +1,4 @@
-"""Active context selection (paper §5; SPEC §6): a discounted-UCB bandit over K
+"""Active context selection (paper §5; docs/algorithms.md §6): a discounted-UCB bandit over K
 training contexts on a regular grid of the box, rewarded by an intrinsic reward ρ
 (the paper's monotonic progress max(0, r − V̂(s)) beyond PUBSVE's upper boundary).
 The bandit's kernel is ``jcps.core.bandit``; its traced parameters are ``Hyper.bandit``.

@@ -1,4 +1,4 @@
-"""PUBSVE: positive upper boundary support vector estimation (paper §3.2; SPEC §3).
+"""PUBSVE: positive upper boundary support vector estimation (paper §3.2; docs/algorithms.md §3).
 
 Rewards are shifted, r ← r − min r ≥ 0. Model V̂(s) = b + Σ α_i k(s_i, s). Primal
 min ½αᵀKα + (H/2)b² s.t. b + (Kα)_i ≥ r_i. Dual (α = λ, b = Σλ/H):
@@ -263,7 +263,7 @@ def _fit(
             native=sor_native.sweeps(dtype) if impl == "native" else None,
         )
     model = PubsveModel(s, r, lam, mask, shift, jnp.asarray(H, dtype), jnp.asarray(gamma, dtype))
-    # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (SPEC §3)
+    # V̂(s_i) − shift = b + (Kλ)_i = (Qλ)_i, b = Σλ/H (docs/algorithms.md §3)
     violation = jnp.max(jnp.where(mask, rs - Q @ lam, 0.0)) / scale
     info = PubsveInfo(
         k,

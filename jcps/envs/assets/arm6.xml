@@ -1,5 +1,5 @@
 <!--
-  jcps arm6: a 6-DOF throwing arm of about 1 m reach (SPEC §7.3), written for jcps.
+  jcps arm6: a 6-DOF throwing arm of about 1 m reach (docs/algorithms.md §7.3), written for jcps.
   Shoulder yaw and pitch, elbow pitch, wrist roll, pitch and roll; mounted on a
   pedestal 1 m above the ground, facing +y. The ball (0.1 kg) rides in the hand as
   part of the hand body; its release and flight are computed by jcps.envs.arm.
