@@ -1,6 +1,7 @@
 """Offscreen MuJoCo rendering of the arm (``jcps.paper.render``) and Fig. 4(a)'s files."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -148,3 +149,21 @@ def test_learned_throws_replay_the_best_runs_policy_mean(tmp_path):
         want = arm.throw_record(w, model)
         np.testing.assert_allclose(data["qpos"][k], want["qpos"], rtol=0, atol=1e-12)
         np.testing.assert_allclose(data["landing"][k], want["landing"], rtol=0, atol=1e-12)
+
+
+def test_the_gl_backend_is_chosen_by_what_loads(monkeypatch):
+    """With MUJOCO_GL unset and mujoco not yet imported: EGL where its library loads,
+    else OSMesa, else nothing (MuJoCo's own default); a user's choice is kept."""
+    import sys
+
+    from jcps.paper import render
+
+    monkeypatch.delitem(sys.modules, "mujoco", raising=False)
+    for loads, expected in (({"EGL"}, "egl"), ({"OSMesa"}, "osmesa"), (set(), None)):
+        monkeypatch.delenv("MUJOCO_GL", raising=False)
+        monkeypatch.setattr(render, "_loads", lambda name, files, ok=loads: name in ok)
+        render.default_gl_backend()
+        assert os.environ.get("MUJOCO_GL") == expected
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    render.default_gl_backend()
+    assert os.environ["MUJOCO_GL"] == "glfw"

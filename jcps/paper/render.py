@@ -58,17 +58,35 @@ TARGET_RADIUS = 0.18  # m: discs on the ground, large enough to see in the wide 
 LANDING_RADIUS = 0.11
 
 
+def _loads(name: str, files: tuple[str, ...]) -> bool:
+    """Whether the shared library ``name`` can be loaded (by the linker's cache, or by
+    one of its usual file names: containers often lack the cache's entry)."""
+    for candidate in (ctypes.util.find_library(name), *files):
+        if not candidate:
+            continue
+        try:
+            ctypes.CDLL(candidate)
+        except OSError:
+            continue
+        return True
+    return False
+
+
 def default_gl_backend() -> None:
-    """Choose EGL for offscreen rendering where the user has not set ``MUJOCO_GL``.
+    """Choose an offscreen OpenGL backend where the user has not set ``MUJOCO_GL``:
+    EGL (GPU machines), else OSMesa (software), else MuJoCo's own default.
 
     MuJoCo picks its OpenGL backend once, when ``mujoco`` is imported, so this only
-    acts before that import; and only where an EGL library exists, because a
-    missing one would make ``import mujoco`` itself fail under ``MUJOCO_GL=egl``.
+    acts before that import; and only where the library loads, because a missing one
+    would make ``import mujoco`` itself fail under ``MUJOCO_GL=egl`` (or ``osmesa``).
     """
     if "MUJOCO_GL" in os.environ or "mujoco" in sys.modules:
         return
-    if ctypes.util.find_library("EGL"):
+    if _loads("EGL", ("libEGL.so.1", "libEGL.so", "libEGL_nvidia.so.0")):
         os.environ["MUJOCO_GL"] = "egl"
+    elif _loads("OSMesa", ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")):
+        os.environ["MUJOCO_GL"] = "osmesa"
+        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 
 default_gl_backend()
