@@ -10,6 +10,7 @@ The package is layered; each folder is a layer and imports only from those below
     selection/   context selection (uniform, D-UCB, round robin, continuous)
     engine/      schema (composes the components' parameters), runner, learner
     experiment/  experiment files, sweeps, results folders, provenance, hashing
+    views/       any results folder: jcps plot, and jcps report's generic summary
     paper/       the paper's figures, report and reproduction
 
 ``jcps.Learner`` is the ask/tell interface for tasks outside JAX; it is imported

@@ -74,7 +74,11 @@ class _FigureJobs:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m jcps.reproduce", description=__doc__)
     parser.add_argument("--profile", default="quick", help="quick (CPU) or paper (GPU)")
-    parser.add_argument("--results", default=None, help="results root (default results/PROFILE)")
+    parser.add_argument(
+        "--results",
+        default=None,
+        help="results root (default build/PROFILE: the committed results/ are never written)",
+    )
     parser.add_argument("--experiments", default=str(ROOT / "experiments"))
     parser.add_argument("--only", nargs="*", default=list(EXPERIMENTS), help="a subset")
     parser.add_argument(
@@ -84,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         "--pubsve-impl", choices=("xla", "pallas"), help="as python -m jcps.sweep's"
     )
     args = parser.parse_args(argv)
-    root = Path(args.results or f"results/{args.profile}")
+    root = Path(args.results or f"build/{args.profile}")
     exps, outs = [], []
     try:  # validate every file before running any
         for name in args.only:
