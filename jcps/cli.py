@@ -72,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if name == "report":
         return report(rest)
+    if name == "sweep" and any(a in ("-h", "--help") for a in rest):  # without JAX
+        importlib.import_module("jcps.experiment.sweep_cli").parser().parse_args(rest)
     module_name = COMMANDS[name][0]
     try:
         module = importlib.import_module(module_name)

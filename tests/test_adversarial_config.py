@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from jcps.experiment import config, sweep
+from jcps.experiment import config, sweep, sweep_cli
 
 BASE = """
 [experiment]
@@ -472,7 +472,7 @@ epsilon = [2.0]
 
 
 def cli_experiment(*argv):
-    return sweep._load(sweep._parser().parse_args(list(argv)))
+    return sweep._load(sweep_cli.parser().parse_args(list(argv)))
 
 
 def test_set_overrides_any_table_and_wins_over_the_profile(tmp_path):
@@ -528,7 +528,7 @@ def test_bad_overrides_are_one_error_line(tmp_path, capsys, argv, match):
 
 
 def test_help_documents_set_and_seed():
-    text = " ".join(sweep._parser().format_help().split())
+    text = " ".join(sweep_cli.parser().format_help().split())
     for words in (
         "--set KEY=VALUE",
         "SECTION.KEY",

@@ -222,7 +222,13 @@ def test_python_m_jcps_version_and_help_without_jax():
     run = [sys.executable, "-m", "jcps", "--version"]
     done = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == f"jcps {jcps.__version__}"
-    for argv in (["--help"], ["--version"], ["plot", "--help"], ["report", "--help"]):
+    for argv in (
+        ["--help"],
+        ["--version"],
+        ["plot", "--help"],
+        ["report", "--help"],
+        ["sweep", "--help"],
+    ):
         done = _jax_free(
             "from jcps import cli\n"
             f"try:\n    code = cli.main({argv!r})\nexcept SystemExit as stop:\n"

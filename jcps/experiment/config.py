@@ -47,6 +47,7 @@ from jcps import envs, methods, selection
 from jcps.core.features import FEATURE_NAMES, FeatureSpec
 from jcps.engine import runner, schema
 from jcps.experiment import names
+from jcps.experiment.sweep_cli import SET_SECTIONS
 
 
 class ConfigError(ValueError):
@@ -984,8 +985,6 @@ def _bytes(n: float) -> str:
 
 
 # --- command-line overrides of any table's key: --set section.key=value -------------
-
-SET_SECTIONS = ("experiment", "env", "features", "algorithm", "hyper", "grid")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

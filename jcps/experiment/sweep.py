@@ -20,7 +20,6 @@ each refusal as one ``error:`` line and exits 2; ``--set section.key=value`` and
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -35,7 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jcps.experiment import config, results
+from jcps.experiment import config, results, sweep_cli
 
 # What a sweep records and resumes by (the code, the machine, the configuration hash)
 # lived here: still importable from here, for the scripts and tests that use them.
@@ -631,63 +630,6 @@ def print_summary(manifest: dict, rows: list[dict]) -> None:
         )
 
 
-_SET_HELP = (
-    "override a key of the experiment file (repeatable), after --profile: KEY is an "
-    "[experiment] key (n_runs=4, seed=3) or SECTION.KEY with SECTION one of "
-    f"{', '.join(config.SET_SECTIONS)} (hyper.epsilon=0.5, grid.epsilon=[0.5,1.0], "
-    "algorithm.pubsve_capacity=128, env.n_test=11); VALUE is a TOML literal (4, 0.5, "
-    '[1, 2], true, "text"), else taken as text (dtype=float64). A set [algorithm] or '
-    "[grid] key replaces the profile's; hyper.KEY also drops KEY's [grid] axis"
-)
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jcps sweep",
-        description="Run the grid search of an experiment file (vmapped over seeds and "
-        "traced hyperparameters, one compilation per shape) and write a results folder. "
-        "Every key and size is checked first (the planned memory against this "
-        "machine's: JCPS_MEMORY_BYTES sets another budget); errors print one "
-        "'error:' line and exit 2.",
-    )
-    parser.add_argument("experiment", help="the experiment's TOML file")
-    parser.add_argument("--profile", help="a [profile.X] table of the file (quick, paper, ...)")
-    parser.add_argument("--runs", type=int, help="override [experiment] n_runs")
-    parser.add_argument("--episodes", type=int, help="override [experiment] n_episodes")
-    parser.add_argument("--chosen-at", type=int, help="override [experiment] chosen_at")
-    parser.add_argument(
-        "--seed", type=int, help="override [experiment] seed (0 ... 2**32 - 1: the runs' keys)"
-    )
-    parser.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", dest="sets", help=_SET_HELP
-    )
-    parser.add_argument("--out", help="results folder (default results/<name>)")
-    parser.add_argument("--resume", action="store_true", help="skip finished configurations")
-    parser.add_argument(
-        "--verify",
-        action="store_true",
-        help="run nothing: mark each configuration of --out as matching the current "
-        "solvers (its config_hash) or stale, in its manifest",
-    )
-    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
-    parser.add_argument(
-        "--pubsve-impl",
-        choices=("xla", "pallas"),
-        help="PUBSVE's SOR implementation (default: the Pallas kernel on GPUs, the XLA "
-        "loop elsewhere); recorded in the manifest and the configuration hash",
-    )
-    parser.add_argument(
-        "--distributed",
-        action="store_true",
-        help="initialise jax.distributed: shard the runs over the devices of several "
-        "processes/hosts (under Slurm or Open MPI the arguments below are detected)",
-    )
-    parser.add_argument("--coordinator", help="host:port of process 0 (with --distributed)")
-    parser.add_argument("--num-processes", type=int, help="processes in all (with --distributed)")
-    parser.add_argument("--process-id", type=int, help="this process's index (with --distributed)")
-    return parser
-
-
 def _load(args) -> config.Experiment:
     """The experiment of the command line: the file, its profile, --set and the flags."""
     sets = dict(config.parse_assignment(text) for text in args.sets)
@@ -724,7 +666,7 @@ def _verify(exp: config.Experiment, out: Path) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = sweep_cli.parser().parse_args(argv)
     try:
         exp = _load(args)
     except config.ConfigError as err:
