@@ -39,7 +39,6 @@ import io
 import json
 import math
 import numbers
-import os
 from collections.abc import Mapping
 from functools import partial
 from pathlib import Path
@@ -49,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jcps import methods, selection
-from jcps.core import episodes, features, files, policy, pubsve, svr
+from jcps.core import episodes, features, files, machine, policy, pubsve, svr
 from jcps.core.features import FeatureSpec
 from jcps.engine import runner, schema
 from jcps.envs.base import check_contexts
@@ -292,23 +291,15 @@ def planned_memory(static, n_context_dims: int, n_param_dims: int, itemsize: int
 def available_memory() -> tuple[int, str]:
     """The bytes a learner's arrays may take, and where that number comes from: the
     accelerator's free memory where JAX reports it; else the host's available memory
-    (MemAvailable of /proc/meminfo: free pages and reclaimable caches; else free pages
-    by ``sysconf``); else a generous fixed cap."""
+    (``jcps.core.machine.host_memory``: JCPS_MEMORY_BYTES, MemAvailable, free pages);
+    else a generous fixed cap."""
     stats = jax.devices()[0].memory_stats()
     if stats and "bytes_limit" in stats:
         return stats["bytes_limit"] - stats.get("bytes_in_use", 0), "free accelerator memory"
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024, "MemAvailable in /proc/meminfo"
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        pages = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
-        return pages, "free pages (sysconf)"
-    except (ValueError, OSError, AttributeError):
+    free, how = machine.host_memory()
+    if free is None:
         return FALLBACK_MEMORY, "a fixed cap (the machine does not say)"
+    return free, how
 
 
 def _check_sizes(static, n_context_dims: int, n_param_dims: int) -> None:

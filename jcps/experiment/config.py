@@ -44,6 +44,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jcps import envs, methods, selection
+from jcps.core import machine
 from jcps.core.features import FEATURE_NAMES, FeatureSpec
 from jcps.engine import runner, schema
 from jcps.experiment import names
@@ -908,26 +909,10 @@ def available_memory() -> tuple[int | None, str]:
     Host memory, as a GPU's is not known before JAX starts its backend (which
     ``config.load`` must not do: ``jax.distributed.initialize`` comes later); the sweep
     checks the device's own limit once it runs (``sweep.start_experiment``)."""
-    given = os.environ.get("JCPS_MEMORY_BYTES")
-    if given:
-        try:
-            return int(float(given)), "JCPS_MEMORY_BYTES"
-        except ValueError:
-            raise ConfigError(
-                f"JCPS_MEMORY_BYTES must be a number of bytes, got {given!r}"
-            ) from None
     try:
-        with open("/proc/meminfo") as lines:
-            for line in lines:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024, "MemAvailable in /proc/meminfo"
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        free = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
-        return int(free), "free pages (SC_AVPHYS_PAGES)"
-    except (ValueError, OSError, AttributeError):
-        return None, "unknown on this platform"
+        return machine.host_memory()
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 def check_memory(exp: Experiment, n_devices: int = 1, device_limit: int | None = None) -> None:
