@@ -8,7 +8,10 @@
 # Pallas SOR kernel work on this GPU? if not, later sweeps and benchmarks get --pubsve-impl xla) or
 # "reproduce" (python -m jcps.reproduce --profile paper, all experiments and figures,
 # into results/paper_gpu) or "study:NAME" (experiments/studies/NAME.toml, results in
-# results/paper/studies/NAME).
+# results/paper/studies/NAME) or "heldout:NAME" (experiments/NAME.toml at 100 runs, for
+# picking configurations on one half of the seeds and testing them on the other, results
+# in results/heldout/NAME) or "power:NAME:RUNS" (experiments/NAME.toml, or
+# experiments/studies/NAME.toml, at RUNS runs, results in results/power/NAME_RUNS).
 # Wheels for packages the machine lacks (mujoco, mujoco-mjx and their pure-Python
 # needs) travel in .whl/. Finished configurations are skipped (--resume), so the
 # same command continues on a fresh machine from the results that travel back.
@@ -47,6 +50,14 @@ for item in "$@"; do
     study:*) timeout "$left" python3 -m jcps.experiment.sweep "experiments/studies/${item#study:}.toml" \
       --profile paper --out "results/paper/studies/${item#study:}" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
       | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
+    heldout:*) timeout "$left" python3 -m jcps.experiment.sweep "experiments/${item#heldout:}.toml" \
+      --profile paper --runs 100 --out "results/heldout/${item#heldout:}" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
+      | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -20 ;;
+    power:*) spec=${item#power:}; name=${spec%%:*}; runs=${spec##*:}
+      file="experiments/$name.toml"; [ -f "$file" ] || file="experiments/studies/$name.toml"
+      timeout "$left" python3 -m jcps.experiment.sweep "$file" --profile paper --runs "$runs" \
+      --out "results/power/${name}_$runs" --resume ${impl[@]+"${impl[@]}"} 2>&1 \
+      | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -20 ;;
     *) timeout "$left" python3 -m jcps.experiment.sweep "experiments/$item.toml" --profile paper \
       --out "results/paper/$item" --resume ${impl[@]+"${impl[@]}"} 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -40 ;;
   esac
