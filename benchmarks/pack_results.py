@@ -58,7 +58,7 @@ def unpack(archive: Path, root: Path) -> list[Path]:
                 files.setdefault((parts[0], parts[1]), {})[parts[2]] = z[key]
     for (folder, name), arrays in files.items():
         buffer = io.BytesIO()
-        np.savez(buffer, **arrays)
+        np.savez_compressed(buffer, **arrays)
         (root / folder / name).write_bytes(buffer.getvalue())
     return sorted({root / f for f, _ in files})
 
