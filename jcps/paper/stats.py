@@ -52,13 +52,8 @@ def holm_worse(table: list[dict]) -> int:
     """Cells where aC-REPS is significantly worse after Holm's correction over the
     table (15 uncorrected tests at 0.05 give one false mark in about a third of
     tables where nothing differs)."""
-    p = np.array([r["p_value"] for r in table])
-    order = np.argsort(p)
-    m = len(p)
-    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
-    significant = np.zeros(m, bool)
-    significant[order] = adjusted < ALPHA
-    return int(sum(s and r["result"] == "−" for s, r in zip(significant, table, strict=True)))
+    adjusted = holm([r["p_value"] for r in table])
+    return int(sum(a < ALPHA and r["result"] == "−" for a, r in zip(adjusted, table, strict=True)))
 
 
 def mcnemar_greater(only_b: int, only_a: int) -> float:
@@ -110,6 +105,140 @@ def wilcoxon_tables(
                 }
             )
     return tables
+
+
+# --- effect sizes, equivalence, power and multiplicity -------------------------------
+
+EXACT_MAX_N = 50  # up to this many pairs the signed-rank distribution is used exactly
+
+
+def _differences(d, name: str = "d") -> np.ndarray:
+    d = np.asarray(d, float).ravel()
+    if d.size == 0:
+        raise ValueError(f"{name} is empty: no paired differences")
+    if not np.all(np.isfinite(d)):
+        raise ValueError(f"{name} has non-finite values: {d[~np.isfinite(d)][:5]}")
+    return d
+
+
+def signed_rank_cdf(n: int) -> np.ndarray:
+    """The exact null distribution of Wilcoxon's T+ for ``n`` untied nonzero pairs:
+    P(T+ <= t) for t = 0 .. n(n+1)/2 (a count of the 2^n sign vectors, by recursion
+    over the ranks)."""
+    counts = np.zeros(n * (n + 1) // 2 + 1)
+    counts[0] = 1.0
+    for k in range(1, n + 1):
+        counts[k:] = counts[k:] + counts[:-k].copy()
+    return np.cumsum(counts) / 2.0**n
+
+
+def _rank_critical(n: int, confidence: float) -> int:
+    """The largest c with P(T+ <= c) <= (1 − confidence)/2: exact for n <=
+    ``EXACT_MAX_N``, else the normal approximation with continuity correction."""
+    tail = (1 - confidence) / 2
+    if n <= EXACT_MAX_N:
+        return int(np.searchsorted(signed_rank_cdf(n), tail, side="right")) - 1
+    mean, sd = n * (n + 1) / 4, np.sqrt(n * (n + 1) * (2 * n + 1) / 24)
+    return int(np.floor(mean - 0.5 + scipy.stats.norm.ppf(tail) * sd))
+
+
+def walsh_averages(d) -> np.ndarray:
+    """All (d_i + d_j)/2 for i <= j, sorted."""
+    d = _differences(d)
+    i, j = np.triu_indices(d.size)
+    return np.sort((d[i] + d[j]) / 2)
+
+
+def hodges_lehmann(d, confidence: float = 0.95) -> tuple[float, float, float]:
+    """The Hodges–Lehmann estimate of the location of paired differences ``d`` (the
+    median of their Walsh averages) and its ``confidence`` interval by inverting the
+    signed-rank test: [W_(c+1), W_(M−c)] of the M sorted Walsh averages, with c the
+    largest count of P(T+ <= c) <= (1 − confidence)/2 — the exact signed-rank
+    distribution for n <= 50 pairs, its normal approximation (continuity-corrected)
+    above. Where n is too small for any interval at this confidence (c < 0) the
+    interval is the whole line (−inf, inf)."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    w = walsh_averages(d)
+    c = _rank_critical(int(np.asarray(d).size), confidence)
+    if c < 0:
+        return float(np.median(w)), -np.inf, np.inf
+    return float(np.median(w)), float(w[c]), float(w[w.size - 1 - c])
+
+
+def _signed_rank_p(x: np.ndarray, alternative: str) -> float:
+    """One-sided Wilcoxon signed-rank p of x's location against 0 (zeros dropped; 1.0
+    where every value is 0)."""
+    if not np.any(x != 0):
+        return 1.0
+    return float(scipy.stats.wilcoxon(x, alternative=alternative).pvalue)
+
+
+def _check_margin(margin: float) -> float:
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"margin must be a finite positive number, got {margin}")
+    return float(margin)
+
+
+def tost_paired(d, margin: float) -> float:
+    """Equivalence of paired differences ``d`` within ±``margin``: two one-sided
+    Wilcoxon signed-rank tests (H0: location <= −margin, H0: location >= +margin);
+    the p-value is the larger of the two, equivalence is shown when it is < 0.05."""
+    d, margin = _differences(d), _check_margin(margin)
+    return max(_signed_rank_p(d + margin, "greater"), _signed_rank_p(d - margin, "less"))
+
+
+def noninferiority_paired(d, margin: float) -> float:
+    """Non-inferiority of paired differences ``d`` (lower is better): the one-sided
+    Wilcoxon signed-rank p of H0: location >= +``margin`` (worse by the margin or
+    more); non-inferiority is shown when it is < 0.05."""
+    d, margin = _differences(d), _check_margin(margin)
+    return _signed_rank_p(d - margin, "less")
+
+
+def mde_paired(d, alpha: float = ALPHA, power: float = 0.8) -> float:
+    """The minimal detectable shift of paired differences at their n: the location
+    shift the two-sided signed-rank test at ``alpha`` detects with probability
+    ``power``, by the normal approximation (z_{1−α/2} + z_power)·sd(d)/√(n·3/π) — the
+    paired t-test's detectable shift with n scaled by the signed-rank test's
+    asymptotic relative efficiency 3/π under normal differences (sd with ddof 1;
+    for heavy-tailed differences the signed-rank test does better, so this is
+    conservative). 0 where all differences are equal."""
+    d = _differences(d)
+    if d.size < 2:
+        raise ValueError(f"mde_paired needs at least 2 pairs, got {d.size}")
+    if not (0 < alpha < 1 and 0 < power < 1):
+        raise ValueError(f"alpha and power must be in (0, 1), got {alpha}, {power}")
+    z = scipy.stats.norm.ppf(1 - alpha / 2) + scipy.stats.norm.ppf(power)
+    return float(z * np.std(d, ddof=1) / np.sqrt(d.size * 3 / np.pi))
+
+
+def _p_values(p) -> np.ndarray:
+    p = np.asarray(p, float).ravel()
+    if np.any(~np.isfinite(p)) or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"p-values must lie in [0, 1], got {p}")
+    return p
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p-values (family-wise error), in the input's order."""
+    p = _p_values(p)
+    m, order = p.size, np.argsort(p, kind="stable")
+    adjusted = np.maximum.accumulate(np.minimum(1.0, (m - np.arange(m)) * p[order]))
+    out = np.empty(m)
+    out[order] = adjusted
+    return out
+
+
+def benjamini_hochberg(p) -> np.ndarray:
+    """Benjamini–Hochberg adjusted p-values (false discovery rate), in input order."""
+    p = _p_values(p)
+    m, order = p.size, np.argsort(p, kind="stable")
+    scaled = p[order] * m / np.arange(1, m + 1)
+    adjusted = np.minimum(1.0, np.minimum.accumulate(scaled[::-1])[::-1])
+    out = np.empty(m)
+    out[order] = adjusted
+    return out
 
 
 # --- per-run effects of error curves --------------------------------------------------
