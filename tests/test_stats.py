@@ -101,6 +101,7 @@ def test_tost_and_noninferiority_match_sign_flip_enumeration():
     upper = _brute_one_sided_p(d - margin, greater=False)
     assert stats.tost_paired(d, margin) == pytest.approx(max(lower, upper), abs=1e-12)
     assert stats.noninferiority_paired(d, margin) == pytest.approx(upper, abs=1e-12)
+    assert stats.nonsuperiority_paired(d, margin) == pytest.approx(lower, abs=1e-12)
 
 
 def test_tost_decides_both_ways():
@@ -171,3 +172,20 @@ def test_holm_worse_uses_holm():
     assert stats.holm_worse(table([(0.001, "−"), (0.02, "−"), (0.5, "o")])) == 2
     assert stats.holm_worse(table([(0.001, "−"), (0.03, "−"), (0.5, "o")])) == 1
     assert stats.holm_worse(table([(0.001, "+"), (0.02, "−"), (0.5, "o")])) == 1
+
+
+def test_paired_effect_collects_the_pieces():
+    rng = np.random.default_rng(13)
+    y = rng.uniform(0.5, 1.0, 40)
+    x = y - 0.05 + rng.normal(0, 0.02, 40)
+    e = stats.paired_effect(x, y, "final", "m", margin=0.1)
+    est, lo, hi = stats.hodges_lehmann(x - y)
+    assert (e["estimate"], e["ci_low"], e["ci_high"]) == (est, lo, hi)
+    assert lo < -0.05 < hi < 0
+    assert e["p"] == pytest.approx(scipy.stats.wilcoxon(x, y).pvalue, rel=1e-12)
+    assert e["mde"] == stats.mde_paired(x - y)
+    assert e["p_equivalence"] < 0.05 and e["p_noninferior"] < 0.05  # within ±0.1
+    assert e["p_small_gain"] < 0.05  # the gain (0.05) is shown smaller than 0.1
+    assert stats.paired_effect(x, y, "final", "m", margin=0.01)["p_small_gain"] > 0.5
+    with pytest.raises(ValueError, match="equal 1-d"):
+        stats.paired_effect(x, y[:3], "final", "m")

@@ -196,6 +196,14 @@ def noninferiority_paired(d, margin: float) -> float:
     return _signed_rank_p(d - margin, "less")
 
 
+def nonsuperiority_paired(d, margin: float) -> float:
+    """That paired differences ``d`` (lower is better) show no gain as large as
+    ``margin``: the one-sided Wilcoxon signed-rank p of H0: location <= −``margin``
+    (a gain of the margin or more); the gain is shown smaller when it is < 0.05."""
+    d, margin = _differences(d), _check_margin(margin)
+    return _signed_rank_p(d + margin, "greater")
+
+
 def mde_paired(d, alpha: float = ALPHA, power: float = 0.8) -> float:
     """The minimal detectable shift of paired differences at their n: the location
     shift the two-sided signed-rank test at ``alpha`` detects with probability
@@ -211,6 +219,35 @@ def mde_paired(d, alpha: float = ALPHA, power: float = 0.8) -> float:
         raise ValueError(f"alpha and power must be in (0, 1), got {alpha}, {power}")
     z = scipy.stats.norm.ppf(1 - alpha / 2) + scipy.stats.norm.ppf(power)
     return float(z * np.std(d, ddof=1) / np.sqrt(d.size * 3 / np.pi))
+
+
+def paired_effect(x, y, snapshot: str, units: str, margin: float | None = None) -> dict:
+    """The effect of x − y (paired runs, lower is better) at one snapshot: the
+    Hodges–Lehmann estimate with its 95 % interval, the minimal detectable shift at 80 %
+    power, the two-sided Wilcoxon p and, with a ``margin``, the equivalence (TOST),
+    non-inferiority (not worse by the margin) and non-superiority (no gain of the
+    margin) p-values. Plain floats, for the report's JSON."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"paired_effect needs two equal 1-d arrays, got {x.shape}, {y.shape}")
+    d = x - y
+    est, lo, hi = hodges_lehmann(d)
+    out = {
+        "snapshot": snapshot,
+        "units": units,
+        "n": int(d.size),
+        "estimate": est,
+        "ci_low": lo,
+        "ci_high": hi,
+        "mde": mde_paired(d),
+        "p": wilcoxon(x, y),
+    }
+    if margin is not None:
+        out["margin"] = float(margin)
+        out["p_equivalence"] = tost_paired(d, margin)
+        out["p_noninferior"] = noninferiority_paired(d, margin)
+        out["p_small_gain"] = nonsuperiority_paired(d, margin)
+    return out
 
 
 def _p_values(p) -> np.ndarray:
