@@ -215,8 +215,38 @@ def _step(static, task, env, hyper, state: RunState, key_update, apply):
     return state, stats | dict(selection=sel_info), errors
 
 
-def make_run(static: Static, env: Env):
-    """Build ``run(hyper, key) -> (RunState, Metrics)`` for one run (pure, jittable)."""
+def tapped(tap):
+    """``f(step, test_error, mean_reward) -> test_error`` that also hands the values to
+    the host function ``tap(step, test_error, mean_reward)`` (``jax.debug.callback``).
+    Under ``vmap`` the host gets one call per step with the whole batch's values
+    ([runs] arrays), not one per run; the returned value is its input, unchanged."""
+
+    @jax.custom_batching.custom_vmap
+    def f(step, err, reward):
+        jax.debug.callback(tap, step, err, reward)
+        return err
+
+    @f.def_vmap
+    def _batched(axis_size, in_batched, step, err, reward):
+        def full(x, batched):
+            return x if batched else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
+
+        step = step[0] if in_batched[0] else step  # the scan's step: the same for all runs
+        err, reward = full(err, in_batched[1]), full(reward, in_batched[2])
+        jax.debug.callback(tap, step, err, reward)
+        return err, True
+
+    return f
+
+
+def make_run(static: Static, env: Env, tap=None):
+    """Build ``run(hyper, key) -> (RunState, Metrics)`` for one run (pure, jittable).
+
+    ``tap``: a host function ``tap(step, test_error, mean_reward)`` called after every
+    scan step (step ``n_updates`` only tests the final policy) with the mean test error
+    of the policy that step tested and the mean reward of its episodes: the sweep's
+    live view (``jcps.experiment.live``). None (the default) adds nothing to the
+    program; with a tap the arrays are the same."""
     if static.features.n_context_dims != env.n_context_dims:
         raise ValueError(
             f"features are for {static.features.n_context_dims}-D contexts but "
@@ -231,15 +261,19 @@ def make_run(static: Static, env: Env):
         # update is discarded), so the test grid needs no call site outside the scan.
         def body(carry, xs):
             state, _ = carry
-            state, stats, errors = _step(static, task, env, hyper, state, *xs)
-            return (state, errors), (stats, jnp.mean(errors))
+            state, stats, errors = _step(static, task, env, hyper, state, *xs[:2])
+            err = jnp.mean(errors)
+            if tap is not None:
+                err = tapped(tap)(xs[2], err, stats["mean_reward"])
+            return (state, errors), (stats, err)
 
         n = static.n_updates
         keys = jnp.concatenate([update_keys, update_keys[-1:]])
         apply = jnp.arange(n + 1) < n
         errors0 = jnp.zeros(env.test_contexts.shape[0], _dtype(static))
         # The last step's records are dropped; its context errors are the run's final ones.
-        (state, errors), (stats, test_error) = jax.lax.scan(body, (state0, errors0), (keys, apply))
+        xs = (keys, apply) if tap is None else (keys, apply, jnp.arange(n + 1))
+        (state, errors), (stats, test_error) = jax.lax.scan(body, (state0, errors0), xs)
         stats = jax.tree.map(lambda v: v[:n], stats)
         return state, Metrics(test_error=test_error, final_context_errors=errors, **stats)
 

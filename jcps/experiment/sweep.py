@@ -35,6 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jcps.experiment import config, results, sweep_cli
+from jcps.experiment import live as live_stream
 
 # What a sweep records and resumes by (the code, the machine, the configuration hash)
 # lived here: still importable from here, for the scripts and tests that use them.
@@ -46,6 +47,7 @@ from jcps.experiment.hashing import (  # noqa: F401  (re-exported)
     verify_numerics,
 )
 from jcps.experiment.provenance import (  # noqa: F401  (re-exported)
+    configuration_code,
     git_commit,
     git_provenance,
     host_cpu,
@@ -103,13 +105,15 @@ def run_experiment(
     out: str | Path,
     resume: bool = False,
     progress: bool = True,
+    live: bool = False,
 ) -> Path:
-    """Run every configuration of ``exp`` and write the results folder ``out``.
+    """Run every configuration of ``exp`` and write the results folder ``out``
+    (``live``: also the per-update stream ``out/live.jsonl``, ``jcps.experiment.live``).
 
     Returns:
         The results folder.
     """
-    return start_experiment(exp, out, resume)(progress)
+    return start_experiment(exp, out, resume, live=live)(progress)
 
 
 class _Layout(NamedTuple):
@@ -290,16 +294,18 @@ def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: in
     return todo
 
 
-def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int) -> Callable:
-    """``compile_config(method, ue) -> (static, compiled, seconds)`` (thread-safe)."""
+def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int, stream) -> Callable:
+    """``compile_config(method, ue, name) -> (static, compiled, seconds)`` (thread-safe);
+    with a ``live.Stream``, the runs hand every step's statistics to it."""
     import jax
     from jax.sharding import PartitionSpec
 
     from jcps.engine import runner
 
-    def compile_config(method, ue):
+    def compile_config(method, ue, name):
         static = exp.static(method, ue, sw)
-        run_one = runner.make_run(static, env)
+        tap = stream.tap_for(name) if stream is not None else None
+        run_one = runner.make_run(static, env, tap=tap)
 
         def run_kept(hyper, key_data):  # only what is saved leaves
             state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
@@ -330,6 +336,7 @@ def start_experiment(
     out: str | Path,
     resume: bool = False,
     pool: ThreadPoolExecutor | None = None,
+    live: bool = False,
 ) -> Callable[..., Path]:
     """Set up ``exp`` and submit its compilations to ``pool``; run nothing yet.
 
@@ -387,9 +394,28 @@ def start_experiment(
     own_pool = pool is None
     if own_pool:
         pool = ThreadPoolExecutor(max_workers=compile_workers(len(todo)))
-    compile_config = _compiler(exp, env, sw, chunks[0], mesh, n_dev)
-    futures = [pool.submit(compile_config, m, ue) for m, ue, *_ in todo]
-    sweep = _Sweep(exp, env, out, manifest, todo, futures, chunks, lay, devices, n_skipped)
+    stream = None
+    if live and live_stream.warn_multidevice(n_dev) and jax.process_index() == 0:
+        stream = live_stream.Stream(out, exp.grid_points, lay.R, fresh=not resume)
+    # The figure data (small jitted programs) first: behind the compilations, in the
+    # main thread, they waited for the compile threads (30 s of a GPU reproduction).
+    figure_data = pool.submit(env.figure_data) if env.figure_data is not None else None
+    compile_config = _compiler(exp, env, sw, chunks[0], mesh, n_dev, stream)
+    futures = [pool.submit(compile_config, m, ue, name) for m, ue, name, *_ in todo]
+    sweep = _Sweep(
+        exp,
+        env,
+        out,
+        manifest,
+        todo,
+        futures,
+        chunks,
+        lay,
+        devices,
+        n_skipped,
+        stream,
+        figure_data,
+    )
 
     def finish(progress: bool = True) -> Path:
         try:
@@ -424,6 +450,8 @@ class _Sweep(NamedTuple):
     lay: _Layout
     devices: list
     n_skipped: int
+    stream: Any  # live.Stream or None
+    figure_data: Any  # a Future of env.figure_data() or None
 
     @property
     def writer(self) -> bool:
@@ -484,7 +512,6 @@ class _Sweep(NamedTuple):
     def run_config(self, item, static, compiled, times, show: bool, bar) -> float:
         """Run one configuration's chunks, write its file and manifest entry."""
         import jax
-        from tqdm.auto import tqdm
 
         from jcps.engine import runner
 
@@ -493,15 +520,7 @@ class _Sweep(NamedTuple):
         lay = self.lay
         bar.set_postfix_str(f"{name}: {lay.batch} runs x {static.n_episodes} episodes")
         # The configuration's own bar: one step per chunk of runs, with its ETA.
-        inner = tqdm(
-            self.chunks,
-            desc=f"  {name}",
-            unit="chunk",
-            leave=False,
-            disable=not show or lay.n_chunks == 1,
-            file=sys.stderr,
-        )
-        outs = [_fetch(compiled(h, k)) for h, k in inner]
+        outs = self._run_chunks(name, method, ue, static, compiled, show)
         final_policy, metrics = jax_concat(outs)
         t2 = time.perf_counter()
 
@@ -535,6 +554,7 @@ class _Sweep(NamedTuple):
             "n_runs_total": lay.batch,
             **_memory(compiled, jax.local_devices()[0]),
             "numerics": runner.numerics(static),  # solver versions (methods.*.numerics)
+            "solver_code": configuration_code(static),  # digests of its solvers' code
             "switches": switches(self.exp, self.devices[0].platform, method),
             "hash_scheme": 2,
             "config_hash": digest,
@@ -556,12 +576,45 @@ class _Sweep(NamedTuple):
             results.save_json(self.out / "manifest.json", self.manifest)
         return n_eps / (t2 - t1)
 
+    def _run_chunks(self, name, method, ue, static, compiled, show: bool) -> list:
+        """The configuration's device calls, one per chunk of runs, with a bar per
+        chunk, or per update where the live stream reports the steps."""
+        from tqdm.auto import tqdm
+
+        lay, stream = self.lay, self.stream
+        steps = static.n_updates + 1
+        bar = tqdm(
+            total=lay.n_chunks * (steps if stream else 1),
+            desc=f"  {name}",
+            unit="update" if stream else "chunk",
+            leave=False,
+            disable=not show or (lay.n_chunks == 1 and stream is None),
+            file=sys.stderr,
+        )
+        outs = []
+        for i, (h, k) in enumerate(self.chunks):
+            if stream is not None:
+                stream.begin(
+                    name,
+                    method,
+                    ue,
+                    static.n_updates,
+                    i * lay.chunk,
+                    lay.batch,
+                    bar if show else None,
+                )
+            outs.append(_fetch(compiled(h, k)))
+            if stream is None:
+                bar.update()
+        bar.close()
+        return outs
+
     def write_folder(self, progress: bool) -> None:
         """The test grid, the benchmark's figure data, the manifest and the summary."""
         out, env = self.out, self.env
         results.save_npz(out / "test_contexts.npz", s=env.test_contexts, V=env.test_optimum)
-        if env.figure_data is not None:
-            for stem, arrays in env.figure_data().items():
+        if self.figure_data is not None:
+            for stem, arrays in self.figure_data.result().items():
                 results.save_npz(out / f"{stem}.npz", **arrays)
         results.save_json(out / "manifest.json", self.manifest)
         manifest, runs = results.load_runs(out)
@@ -688,7 +741,7 @@ def main(argv: list[str] | None = None) -> int:
     message = f"\ninterrupted: finished configurations are in {out} (--resume)"
     restore = _exit_on_ctrl_c(message)
     try:
-        run_experiment(exp, out, resume=args.resume, progress=not args.quiet)
+        run_experiment(exp, out, resume=args.resume, progress=not args.quiet, live=args.live)
     except (ValueError, OSError) as err:  # ConfigError included: the device's memory
         print(f"error: {err}", file=sys.stderr)
         return 2

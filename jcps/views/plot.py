@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jcps.experiment import protocol, results
+from jcps.experiment import live, protocol, results
 from jcps.views import (
     Folder,
     FolderError,
@@ -45,6 +45,12 @@ class Curve:
         with np.errstate(invalid="ignore"):  # a run's inf gives an inf quartile, not noise
             self.q25, self.median, self.q75 = np.percentile(values, [25, 50, 75], axis=0)
 
+    @classmethod
+    def from_quartiles(cls, row: dict, name: str, x, q25, median, q75) -> Curve:
+        band = cls(row, name, x, np.stack([q25, median, q75]))
+        band.q25, band.median, band.q75 = (np.asarray(q, float) for q in (q25, median, q75))
+        return band
+
 
 def curves(view: Folder, metric: str = "test_error", best: bool = False) -> list[Curve]:
     """Per configuration (``best``: only each method's pick by the selection protocol):
@@ -62,6 +68,24 @@ def curves(view: Folder, metric: str = "test_error", best: bool = False) -> list
         ep = np.asarray(arrays["episodes"])
         ep = ep[1:] if values.shape[1] == len(ep) - 1 else ep
         out.append(Curve(row, label(view, row), ep, _clip(view, metric, values)))
+    return out
+
+
+def live_curves(view: Folder, metric: str = "test_error") -> list[Curve]:
+    """The configurations still computing in a ``--live`` sweep (their files are
+    missing): the test error's quartiles over the chunk of runs in flight, from the
+    folder's ``live.jsonl`` (``jcps.experiment.live``); [] for other metrics."""
+    if metric != "test_error" or not view.missing:
+        return []
+    missing, out = set(view.missing), []
+    for (config, _), c in sorted(live.latest(live.read(view.path)).items()):
+        if config not in missing:
+            continue
+        rec = c["record"]
+        row = {"method": rec["method"], "update_every": rec["update_every"], **rec["point"]}
+        name = f"{label(view, row)} (running: {c['runs']} runs)"
+        q = [_clip(view, metric, c[k]) for k in ("q25", "median", "q75")]
+        out.append(Curve.from_quartiles(row, name, c["episodes"], *q))
     return out
 
 
@@ -114,7 +138,8 @@ def log_scale(bands: list[Curve]) -> bool:
 
 def _panel(ax, bands: list[Curve], colors, xlabel: str, ylabel: str) -> None:
     for c, color in zip(bands, colors, strict=True):
-        ax.plot(c.x, c.median, color=color, lw=1.2, label=c.label)
+        style = "--" if "(running" in c.label else "-"  # live.jsonl: still computing
+        ax.plot(c.x, c.median, style, color=color, lw=1.2, label=c.label)
         ax.fill_between(c.x, c.q25, c.q75, color=color, alpha=0.2, lw=0)
     if log_scale(bands):
         ax.set_yscale("log")
@@ -151,9 +176,10 @@ def draw(
     """Draw the folder's curves (``best``: each method's pick only); returns (the PNG
     and PDF paths, the folder read)."""
     view = read(folder)
-    if not view.runs:
+    running = [] if best else live_curves(view, metric)
+    if not view.runs and not running:
         raise FolderError(f"{view.path}: no configuration file written yet ({missing_note(view)})")
-    bands = curves(view, metric, best)
+    bands = (curves(view, metric, best) if view.runs else []) + running
     if not bands:  # --best where no configuration is finite: the protocol picks none
         raise FolderError(f"{view.path}: nothing to draw (no pick: no configuration is finite)")
     contexts, xlabel = context_curves(view, best)
@@ -168,7 +194,8 @@ def draw(
         by_label = dict(zip((c.label for c in bands), colors, strict=True))
         ctx_colors = [by_label.get(c.label, "k") for c in contexts]
         _panel(axes[0, 1], contexts, ctx_colors, xlabel, "final test error per context")
-    axes[0, -1].legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    handles, labels = axes[0, 0].get_legend_handles_labels()  # every configuration
+    axes[0, -1].legend(handles, labels, fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     title = describe(view)
     if best:
         title += f"; each method's pick (selection at episode {view.config['chosen_at']:,})"
