@@ -16,6 +16,8 @@ from collections import Counter
 from importlib import metadata
 from pathlib import Path
 
+from jcps.experiment.solver_code import changes, configuration_code  # noqa: F401  (the sweep's)
+
 
 def _git(*args: str) -> str:
     out = subprocess.run(
@@ -175,6 +177,7 @@ def provenance(manifest: dict) -> dict:
         }
     )
     devices = sorted({str(e.get("device", "unknown")) for e in confs.values()})
+    code = code_changes(confs.values())
     stale = sorted(name for name, e in confs.items() if e.get("stale"))
     versions = manifest.get("versions", {})
     env_params = manifest.get("env_params", {})
@@ -193,6 +196,7 @@ def provenance(manifest: dict) -> dict:
         "simulator": simulator,
         "solvers": solvers or ["unrecorded"],
         "solvers_complete": bool(numerics) and all(numerics.values()),
+        "solver_code": code,  # digests recorded then vs the code here (solver_code.changes)
         "commit": git.get("commit"),
         "dirty": git.get("dirty"),
         "diff_sha256": git.get("diff_sha256"),
@@ -207,6 +211,40 @@ def provenance(manifest: dict) -> dict:
         "written_on": dict(Counter(e.get("cpu", "unrecorded") for e in confs.values())),
         "stale": stale,  # files whose config_hash predates the current solvers
     }
+
+
+def code_changes(entries) -> dict:
+    """What the configurations' recorded solver code (``solver_code`` of each manifest
+    entry) says against the code here: ``{"recorded": files with digests,
+    "unrecorded": files without (written before they were recorded), "changed":
+    {"core.pubsve (same version label 2)": files, ...}}``."""
+    out = {"recorded": 0, "unrecorded": 0, "changed": Counter()}
+    for entry in entries:
+        found = changes(entry.get("solver_code"))
+        if found is None:
+            out["unrecorded"] += 1
+            continue
+        out["recorded"] += 1
+        out["changed"].update(found)
+    out["changed"] = dict(out["changed"])
+    return out
+
+
+def code_note(code: dict | None) -> str:
+    """The provenance's words on the solver code: "solver code changed since:
+    core.pubsve (same version label 2) (4 of 6 files)", "solver code as recorded
+    (digests of 6 files)" or "solver code not recorded" (informational: a changed
+    digest is changed code, not necessarily changed results)."""
+    if not code or not code.get("recorded"):
+        return "solver code not recorded"
+    n, missing = code["recorded"], code.get("unrecorded", 0)
+    total = n + missing
+    if code.get("changed"):
+        listed = [f"{k} ({v} of {total} files)" for k, v in code["changed"].items()]
+        note = "solver code changed since: " + ", ".join(listed)
+    else:
+        note = f"solver code as recorded (digests of {n} files)"
+    return note + (f"; not recorded for {missing} files" if missing else "")
 
 
 def _short(commit: str) -> str:
@@ -258,6 +296,7 @@ def provenance_line(p: dict) -> str:
     if p["simulator"]:
         parts.append(f"simulator {p['simulator']}")
     parts.append("solvers " + "; ".join(p["solvers"]))
+    parts.append(code_note(p.get("solver_code")))
     parts.append(commit_note(p))
     if note := written_note(p):
         parts.append(note)
