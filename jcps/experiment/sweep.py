@@ -58,8 +58,16 @@ from jcps.experiment.provenance import (  # noqa: F401  (re-exported)
 
 
 def compile_workers(n_configs: int) -> int:
-    """Threads that compile configurations ahead: half the cores, at most one each."""
-    return max(1, min(n_configs, (os.cpu_count() or 2) // 2))
+    """Threads that compile configurations ahead, at most one per configuration: all
+    cores but one where the runs compute on an accelerator (the CPU has nothing else
+    to do; on one H100 host, 8 threads left the arm's six MJX compilations queued
+    behind the Rastrigin's and the catapult's), half the cores where they compute on
+    the CPU (which compiles and runs at once)."""
+    import jax
+
+    cores = os.cpu_count() or 2
+    free = cores - 1 if jax.default_backend() != "cpu" else cores // 2
+    return max(1, min(n_configs, free))
 
 
 def check_writable(out: Path) -> None:

@@ -108,10 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     # experiments compile while earlier ones run (results do not depend on it).
     n_configs = sum(len(e.methods) * len(e.update_every) for e in exps)
     pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(n_configs))
-    finishers = [
-        sweep.start_experiment(e, out, resume=True, pool=pool)
-        for e, out in zip(exps, outs, strict=True)
-    ]
+    # The longest compilations first (the arm's MJX programs: about 100 s each on an
+    # H100 host, the others 12-25 s), so that they overlap the other experiments'
+    # compilations and runs; the experiments still run and report in their order.
+    started = {}
+    for i in sorted(range(len(exps)), key=lambda i: exps[i].env != "arm"):
+        started[i] = sweep.start_experiment(exps[i], outs[i], resume=True, pool=pool)
+    finishers = [started[i] for i in range(len(exps))]
     # Figures are drawn in worker processes as soon as the results they read are
     # final, while later experiments run (matplotlib holds the GIL; processes do not).
     # Fig. 1's toy fits are computed there too, on the CPU: in this process they
