@@ -89,6 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     root = Path(args.results or f"build/{args.profile}")
+    if not Path(args.experiments).is_dir():
+        print(
+            f"error: no experiments folder {args.experiments}: the paper's experiment files "
+            "are the repository's experiments/*.toml (an installed package has none); run "
+            "from a checkout of jcps or pass --experiments DIR",
+            file=sys.stderr,
+        )
+        return 2
     exps, outs = [], []
     try:  # validate every file before running any
         for name in args.only:
