@@ -1,4 +1,4 @@
-"""The sweep's live stream (``--live``: ``OUT/live.jsonl``) and ``jcps plot`` of a
+"""The sweep's live stream (``OUT/live.jsonl``; ``--no-live`` turns it off) and ``jcps plot`` of a
 folder in flight: the same arrays with and without the stream, one line per grid
 point and step, a partial last line skipped, running configurations drawn."""
 
@@ -25,12 +25,12 @@ def _sweep(out, *extra):
 
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
-    return _sweep(tmp_path_factory.mktemp("live") / "live", "--live")
+    return _sweep(tmp_path_factory.mktemp("live") / "live")  # streams by default
 
 
 @pytest.mark.slow
 def test_same_arrays_with_the_stream(streamed, tmp_path):
-    plain = _sweep(tmp_path / "plain")  # a second compilation: the program without the tap
+    plain = _sweep(tmp_path / "plain", "--no-live")  # a second compilation: no tap
     for path in plain.glob("*__*.npz"):
         a, b = np.load(path), np.load(streamed / path.name)
         for k in a.files:

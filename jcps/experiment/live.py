@@ -1,7 +1,8 @@
 """The sweep's live view: ``OUT/live.jsonl``, appended to after every policy update.
 
 A configuration's results file is written when all its runs end; a paper-scale arm
-configuration takes minutes. With ``--live`` (``python -m jcps.sweep``), every scan step
+configuration takes minutes. In ``python -m jcps.sweep`` (unless ``--no-live``; in
+``run_experiment`` with ``live=True``), every scan step
 of the compiled runs hands the batch's mean test error and mean reward to the host
 (``jcps.engine.runner.tapped``), and this module appends one JSON line per grid point
 and step:
@@ -15,7 +16,8 @@ and step:
 appended and flushed one step at a time, so a reader (``jcps plot``) sees every
 finished step and at most one partial last line, which ``read`` skips. The step also
 advances the configuration's progress bar. The arrays are the same with and without
-the stream (``tests/test_live.py``).
+the stream (bit for bit on the CPU: ``tests/test_live.py``). ``jcps.paper.reproduce``
+does not stream (its timings are the programs without the host calls).
 """
 
 from __future__ import annotations
@@ -166,6 +168,6 @@ def warn_multidevice(n_devices: int) -> bool:
     """The stream needs the runs on one device (each device's shard would call the
     host separately); returns whether it can run."""
     if n_devices > 1:
-        print(f"--live: ignored with {n_devices} devices (one device only)", file=sys.stderr)
+        print(f"live stream: off with {n_devices} devices (one only)", file=sys.stderr)
         return False
     return True

@@ -48,11 +48,13 @@ def parser() -> argparse.ArgumentParser:
     )
     out.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     out.add_argument(
-        "--live",
-        action="store_true",
-        help="append every update's test error and reward (quartiles per grid point) to "
-        "OUT/live.jsonl while the runs compute, and show a bar per update; jcps plot OUT "
-        "draws the configurations in flight from it (the arrays are the same)",
+        "--no-live",
+        dest="live",
+        action="store_false",
+        help="do not stream: by default every update's test error and reward (quartiles "
+        "per grid point) are appended to OUT/live.jsonl while the runs compute, with a "
+        "bar per update, and jcps plot OUT draws the configurations in flight from it "
+        "(the arrays are the same either way)",
     )
     out.add_argument(
         "--pubsve-impl",

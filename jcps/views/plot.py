@@ -72,7 +72,7 @@ def curves(view: Folder, metric: str = "test_error", best: bool = False) -> list
 
 
 def live_curves(view: Folder, metric: str = "test_error") -> list[Curve]:
-    """The configurations still computing in a ``--live`` sweep (their files are
+    """The configurations still computing in a streaming sweep (their files are
     missing): the test error's quartiles over the chunk of runs in flight, from the
     folder's ``live.jsonl`` (``jcps.experiment.live``); [] for other metrics."""
     if metric != "test_error" or not view.missing:
