@@ -139,8 +139,8 @@ def test_the_provenance_names_code_changed_since_a_result():
     assert code["recorded"] == 2 and code["unrecorded"] == 1
     note = provenance.code_note(code)
     assert note.startswith("solver code changed since: core.pubsve (same version label 2) (1 of 3")
-    assert note.endswith("not recorded for 1 files")
+    assert note.endswith("not recorded for 1 file")
     assert provenance.code_note(provenance.code_changes([{}])) == "solver code not recorded"
     assert provenance.code_note(provenance.code_changes([{"solver_code": now}])) == (
-        "solver code as recorded (digests of 1 files)"
+        "solver code as recorded (digests of 1 file)"
     )

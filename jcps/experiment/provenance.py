@@ -153,6 +153,70 @@ def host_cpu() -> str:
     return ", ".join(p for p in parts if p)
 
 
+def computed_manifest(config: dict, solvers: list[str], device: dict) -> dict:
+    """The manifest of a result computed outside a sweep (Fig. 1's illustration): the
+    same record of code, packages, host and solver code as a sweep's.
+
+    Args:
+        config: what was computed, with which settings (``"kind"`` names it).
+        solvers: the components it calls (``"jcps.core.pubsve"``, ...), whose version
+            labels and code digests are recorded.
+        device: ``{"platform", "kind"}`` of the JAX device it ran on.
+    """
+    import socket
+
+    from jcps.experiment import solver_code
+
+    git = git_provenance()
+    code = {
+        "scheme": solver_code.scheme(),
+        "digests": solver_code.digests(solver_code.closure(solvers)),
+    }
+    return {
+        "config": config,
+        "git_commit": git_commit(git),
+        "git": git,
+        "versions": package_versions(),
+        "device": dict(device, host=socket.gethostname(), cpu=host_cpu()),
+        "numerics": {  # the version labels of the solvers called (the sweep's "numerics")
+            n.rpartition(".")[2]: code["digests"][n]["version"] for n in solvers
+        },
+        "solver_code": code,
+    }
+
+
+def computed_provenance(manifest: dict | None) -> dict:
+    """``computed_manifest``'s record as the report states it (None: no manifest)."""
+    if manifest is None:
+        return {"kind": "computed", "recorded": False}
+    git = manifest.get("git", {})
+    return {
+        "kind": "computed",
+        "recorded": True,
+        "what": manifest["config"].get("kind", "computed"),
+        "dtype": manifest["config"].get("dtype"),
+        "devices": [manifest.get("device", {}).get("kind", "unknown")],
+        "cpu": manifest.get("device", {}).get("cpu", "unrecorded"),
+        "versions": {k: v for k, v in manifest.get("versions", {}).items() if k == "jax"},
+        "solvers": [", ".join(f"{k} {v}" for k, v in sorted(manifest["numerics"].items()))],
+        "solver_code": code_changes([manifest]),
+        "commit": git.get("commit", manifest.get("git_commit")),
+        "dirty": git.get("dirty"),
+        "diff_sha256": git.get("diff_sha256"),
+    }
+
+
+def computed_line(p: dict) -> str:
+    """``computed_provenance`` in words."""
+    if not p["recorded"]:
+        return "no manifest: code, machine and solver versions unrecorded"
+    parts = [p["what"] + (f", {p['dtype']}" if p.get("dtype") else "")]
+    parts += [", ".join(p["devices"]) + f" ({p['cpu']})"]
+    parts += [", ".join(f"{k} {v}" for k, v in p["versions"].items())]
+    parts += ["solvers " + "; ".join(p["solvers"]), code_note(p["solver_code"])]
+    return "; ".join([*parts, commit_note(p)])
+
+
 # --- a manifest's record, as the report and the figures state it ---
 
 
@@ -240,11 +304,15 @@ def code_note(code: dict | None) -> str:
     n, missing = code["recorded"], code.get("unrecorded", 0)
     total = n + missing
     if code.get("changed"):
-        listed = [f"{k} ({v} of {total} files)" for k, v in code["changed"].items()]
+        listed = [f"{k} ({v} of {_files(total)})" for k, v in code["changed"].items()]
         note = "solver code changed since: " + ", ".join(listed)
     else:
-        note = f"solver code as recorded (digests of {n} files)"
-    return note + (f"; not recorded for {missing} files" if missing else "")
+        note = f"solver code as recorded (digests of {_files(n)})"
+    return note + (f"; not recorded for {_files(missing)}" if missing else "")
+
+
+def _files(n: int) -> str:
+    return f"{n} file" + "s" * (n != 1)
 
 
 def _short(commit: str) -> str:
@@ -287,6 +355,8 @@ def commit_note(p: dict, width: int = 10) -> str:
 
 
 def provenance_line(p: dict) -> str:
+    if p.get("kind") == "computed":  # a result computed outside a sweep
+        return computed_line(p)
     scale = "paper scale" if p["paper_scale"] else f"reduced '{p['profile']}' profile"
     parts = [
         f"{scale}, {p['n_runs']} runs × {p['n_episodes']:,} episodes, {p['dtype']}",

@@ -21,12 +21,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from jcps.core import features, pubsve, svr
-from jcps.experiment import results
+from jcps.experiment import provenance, results
 
 # Fig. 4(a)'s targets of the learned throws, inside the target area [-3, 3] x [3, 6]
 # and away from the initial throw's landing point near its centre; the first is
 # animated.
 ARM_TARGETS = np.array([[1.5, 5.25], [-1.5, 5.25], [-1.5, 3.75], [1.5, 3.75]])
+
+
+# The toy's fits run to convergence (the figure shows the estimators, not a budget).
+TOY_TOL, TOY_MAX_SWEEPS, TOY_SVR_ITERS = 1e-8, 5000, 2000
 
 
 def true_boundary(s):
@@ -59,8 +63,8 @@ def pubsve_iterations(
             jnp.ones(n_new, bool),
             H,
             gamma,
-            tol=1e-8,
-            max_sweeps=5000,
+            tol=TOY_TOL,
+            max_sweeps=TOY_MAX_SWEEPS,
         )
         forgotten = ~np.isin(seen_s, carried_s)
         seen_s, seen_r = np.concatenate([seen_s, s_new]), np.concatenate([seen_r, r_new])
@@ -69,7 +73,7 @@ def pubsve_iterations(
             jnp.asarray(seen_r),
             jnp.ones(len(seen_s), bool),
             gamma,
-            n_iter=2000,
+            n_iter=TOY_SVR_ITERS,
         )
         g = jnp.asarray(grid[:, None])
         out |= {
@@ -80,7 +84,8 @@ def pubsve_iterations(
             f"k{k}_forgotten_s": seen_s[: len(forgotten)][forgotten],
             f"k{k}_forgotten_r": seen_r[: len(forgotten)][forgotten],
             f"k{k}_upper": np.asarray(pubsve.predict(model, g)),
-            # V̂ on this fit's own training data (the report checks V̂ ≥ r there)
+            # V̂ on this fit's own training data, carried then new (the report checks
+            # V̂ ≥ r there)
             f"k{k}_upper_train": np.asarray(pubsve.predict(model, jnp.asarray(train_s[:, None]))),
             f"k{k}_level": np.asarray(svr.predict(level, g)),
             f"k{k}_gamma": np.array(gamma),
@@ -89,11 +94,37 @@ def pubsve_iterations(
     return out
 
 
+# What Fig. 1's toy calls, whose versions and code digests its manifest records.
+TOY_SOLVERS = ["jcps.core.pubsve", "jcps.core.svr"]
+
+
 def write(folder, **kwargs) -> None:
-    """Compute the illustration and store it as ``folder/iterations.npz``."""
+    """Compute the illustration and store it as ``folder/iterations.npz`` with its
+    ``manifest.json`` (code, packages, machine, solver versions and code digests:
+    ``jcps.experiment.provenance.computed_manifest``, as a sweep records them)."""
+    import inspect
+
+    from jcps.core.pubsve import sor_native
+
     with jax.default_matmul_precision("highest"):
         data = pubsve_iterations(**kwargs)
+    settings = {
+        k: p.default for k, p in inspect.signature(pubsve_iterations).parameters.items()
+    } | kwargs
+    device = jax.devices()[0]
+    config = {
+        "kind": "Fig. 1: incremental PUBSVE on 1-D toy data",
+        "writer": "jcps.paper.illustrations.pubsve_iterations",
+        **settings,
+        "dtype": str(data["k0_upper"].dtype),
+        "pubsve": {"tol": TOY_TOL, "max_sweeps": TOY_MAX_SWEEPS, "native": sor_native.enabled()},
+        "svr": {"n_iter": TOY_SVR_ITERS, "landmarks": "none (the exact kernel)"},
+    }
+    manifest = provenance.computed_manifest(
+        config, TOY_SOLVERS, {"platform": device.platform, "kind": device.device_kind}
+    )
     results.save_npz(Path(folder) / "iterations.npz", **data)
+    results.save_json(Path(folder) / "manifest.json", manifest)  # after the data it describes
 
 
 def write_on_cpu(folder) -> None:
@@ -178,3 +209,12 @@ def write_arm_throws(folder: Path) -> Path | None:
     path = Path(folder) / "arm_learned_throw.npz"
     results.save_npz(path, **data)
     return path
+
+
+if __name__ == "__main__":  # python -m jcps.paper.illustrations FOLDER: Fig. 1's data only
+    import sys
+
+    if len(sys.argv) != 2:
+        sys.exit("usage: python -m jcps.paper.illustrations FOLDER (e.g. results/paper/pubsve_toy)")
+    write_on_cpu(sys.argv[1])
+    print(f"{sys.argv[1]}: iterations.npz, manifest.json")
