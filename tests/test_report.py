@@ -16,6 +16,12 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "results" / "paper"
 
 
+@pytest.fixture(scope="module")
+def paper_report():
+    """The committed paper results' report, built once for the tests that read it."""
+    return report.build(PAPER)
+
+
 def write_folder(
     folder, env, methods, ues, eps, errors, contexts=None, context_errors=None, n_episodes=1000,
     step=None,
@@ -207,8 +213,8 @@ def test_the_replicate_says_whether_its_arrays_are_the_experiments():
 
 
 @pytest.mark.skipif(not (PAPER / "catapult" / "manifest.json").exists(), reason="no results")
-def test_report_statistics_agree_with_an_independent_recomputation():
-    rep = report.build(PAPER)
+def test_report_statistics_agree_with_an_independent_recomputation(paper_report):
+    rep = paper_report
     # Fig. 3(b), final episode: SciPy on the raw arrays, cell by cell.
     for row in rep["tables"]["catapult_wilcoxon"]["final"]:
         ue, e = row["update_every"], row["epsilon"]
@@ -238,9 +244,9 @@ def test_report_statistics_agree_with_an_independent_recomputation():
 @pytest.mark.skipif(
     not (PAPER / "catapult_continuous" / "manifest.json").exists(), reason="no results"
 )
-def test_the_outlook_sections_agree_with_a_recomputation():
+def test_the_outlook_sections_agree_with_a_recomputation(paper_report):
     """Issue 20's paired test and issue 19's cell marks, from the raw arrays."""
-    rep = report.build(PAPER)
+    rep = paper_report
     tests = rep["tables"]["continuous_selection"]["catapult_continuous"]["tests"]
     t = next(
         x
@@ -253,7 +259,10 @@ def test_the_outlook_sections_agree_with_a_recomputation():
     assert t["final_p"] == pytest.approx(stats.wilcoxon(x, y).pvalue, rel=1e-12)
     assert t["final_diff_median"] == pytest.approx(float(np.median(x - y)))
     claim = next(k for k in rep["claims"] if k["id"] == "continuous_catapult_creps")
-    assert claim["verdict"] in (report.REPRODUCED, report.NOT_REPRODUCED)
+    d = x - y
+    walsh = [(d[i] + d[j]) / 2 for i in range(len(d)) for j in range(i, len(d))]
+    assert claim["effect"]["estimate"] == pytest.approx(float(np.median(walsh)), abs=1e-12)
+    assert claim["verdict"] in (report.REPRODUCED, report.NOT_REPRODUCED, report.INCONCLUSIVE)
     pairs = rep["tables"]["outlook"]["catapult"]["pairs"]["accmaes"]["final"]
     for row in pairs:
         arr = np.load(PAPER / "catapult_cmaes" / f"accmaes__ue{row['update_every']}.npz")
@@ -404,3 +413,89 @@ def test_divergence_verdict_needs_both_ridges():
     assert verdicts.both_ridges(R, P) == P
     assert verdicts.both_ridges(R, R) == R
     assert verdicts.both_ridges(N, N) == N
+
+
+@pytest.mark.parametrize(
+    "shift, noise, n, verdict",
+    [
+        (0.0, 0.01, 100, report.REPRODUCED),  # equal within the margin: shown
+        (0.3, 0.01, 100, report.NOT_REPRODUCED),  # a difference: shown
+        (0.0, 0.5, 12, report.INCONCLUSIVE),  # neither shown
+    ],
+)
+def test_fig5_about_equal_is_three_way(tmp_path, shift, noise, n, verdict):
+    """ "About equal" needs equivalence within its margin (TOST), not p ≥ 0.05."""
+    s = np.linspace(2, 10, 51)
+    base = np.random.default_rng(0).uniform(0.5, 1.5, (n, 51))
+
+    def context_errors(m, j):
+        rng = np.random.default_rng(7 if m.endswith("active") else 8)
+        return base + rng.normal(0, noise, base.shape) + (shift if m.endswith("active") else 0)
+
+    def errors(m, ue, j):
+        return np.repeat(context_errors(m, j).mean(1, keepdims=True), 6, axis=1)
+
+    write_folder(
+        tmp_path / "catapult_active", "catapult", ["creps+round_robin", "creps+active"], [200],
+        [2.0], errors, contexts=s, context_errors=context_errors,
+    )  # fmt: skip
+    early = next(c for c in report.fig5_claims(tmp_path, None) if c["id"] == "fig5_early")
+    assert early["verdict"] == verdict
+    assert "margin δ" in early["rule"] and early["effect"]["margin"] > 0
+
+
+def test_apply_family_corrects_over_every_tested_row():
+    """Holm over all tests of all rows; the verdict is decided again on Holm's p."""
+    rows = [
+        verdicts.claim(
+            "F", f"r{i}", "w", "s", "t", 10, "c", "src", None, "rule",
+            tests={"difference": p}, decide=lambda t: "yes" if t["difference"] < 0.05 else "no",
+        )
+        for i, p in enumerate([0.01, 0.02, 0.04])
+    ] + [verdicts.not_tested("F", "gone", "w", "why")]  # fmt: skip
+    assert [r["verdict"] for r in rows[:3]] == ["yes", "yes", "yes"]
+    fam = verdicts.apply_family(rows)
+    assert fam["size"] == 3
+    # Holm by hand: 3·0.01 = 0.03, max(0.03, 2·0.02) = 0.04, max(0.04, 0.04) = 0.04
+    assert [r["tests"]["difference"]["p_holm"] for r in rows[:3]] == pytest.approx(
+        [0.03, 0.04, 0.04]
+    )
+    # BH by hand: min over j ≥ i of 3·p_(j)/j: 0.03, 0.03, 0.04
+    assert [r["tests"]["difference"]["p_bh"] for r in rows[:3]] == pytest.approx([0.03, 0.03, 0.04])
+    assert [r["verdict_uncorrected"] for r in rows[:3]] == ["yes"] * 3
+    assert all("_decide" not in r for r in rows)
+    assert rows[3]["tests"] == {} and rows[3]["no_effect"] == "why"
+
+
+@pytest.mark.skipif(not (PAPER / "catapult_active" / "manifest.json").exists(), reason="no results")
+def test_claim_effects_and_corrected_p_agree_with_a_recomputation(paper_report):
+    """Fig. 5's long-run row from the raw arrays: the Hodges–Lehmann estimate (brute-force
+    Walsh averages), its interval (where SciPy's signed-rank test of d − θ crosses
+    0.05), and Holm over the report's whole family by hand."""
+    rep = paper_report
+    act = np.load(PAPER / "catapult_active" / "creps+active__ue200.npz")["test_error"][0, :, -1]
+    rr = np.load(PAPER / "catapult_active" / "creps+round_robin__ue200.npz")["test_error"][0]
+    d = act.astype(float) - rr[:, -1].astype(float)
+    w = np.sort([(d[i] + d[j]) / 2 for i in range(len(d)) for j in range(i, len(d))])
+    long = next(c for c in rep["claims"] if c["id"] == "fig5_long")
+    e = long["effect"]
+    assert e["estimate"] == pytest.approx(float(np.median(w)), abs=1e-12)
+    p_at = lambda theta: stats.wilcoxon(d - theta, method="approx", correction=True).pvalue  # noqa: E731
+    eps = 1e-9
+    assert p_at(e["ci_low"] - eps) <= 0.05 < p_at(e["ci_low"] + eps)
+    assert p_at(e["ci_high"] + eps) <= 0.05 < p_at(e["ci_high"] - eps)
+    assert e["p"] == pytest.approx(stats.wilcoxon(act, rr[:, -1]).pvalue, rel=1e-12)
+    # Holm over every test of every row, by hand
+    flat = [(c["id"], k, t["p"]) for c in rep["claims"] for k, t in c["tests"].items()]
+    m, order = len(flat), sorted(range(len(flat)), key=lambda i: flat[i][2])
+    holm, running = {}, 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * flat[i][2]))
+        holm[flat[i][:2]] = running
+    assert rep["family"]["size"] == m
+    for c in rep["claims"]:
+        for k, t in c["tests"].items():
+            assert t["p_holm"] == pytest.approx(holm[(c["id"], k)], rel=1e-12)
+    for c in rep["claims"]:  # every tested row has an effect with its interval, or says why not
+        if c["verdict"] != report.NOT_TESTED:
+            assert (c["effect"] is not None and c["effect"]["mde"] is not None) or c["no_effect"]

@@ -8,15 +8,26 @@ from pathlib import Path
 
 import numpy as np
 
+from jcps.experiment import results
 from jcps.paper.claims_grid import best_claims, faster_claim, grid_best_claims
 from jcps.paper.results_folder import Experiment
-from jcps.paper.stats import CONVERGED, DIVERGED, diverged, first_below, fmt_p, wilcoxon
+from jcps.paper.stats import (
+    CONVERGED,
+    DIVERGED,
+    diverged,
+    first_below,
+    fmt_p,
+    paired_effect,
+    window_mean,
+)
 from jcps.paper.verdicts import (
+    FAMILY,
     both_ridges,
     claim,
+    margin_optimum,
     not_tested,
     verdict_diverge,
-    verdict_same_optimum,
+    verdict_equal,
 )
 
 
@@ -36,31 +47,62 @@ def fig2_claims(root: Path, studies: Path | None) -> list[dict]:
     if missing:
         out = [not_tested("Fig. 2", f"fig2_{k}", w, missing) for k, w in words.items()]
         return out + grid_best_claims(exp, "Fig. 2")
-    a, c = exp.best("acreps"), exp.best("creps")
-    ea, _ = exp.curve(a)
-    ec, _ = exp.curve(c)
-    initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
-    fa, fc = np.maximum(ea[:, -1], exp.floor), np.maximum(ec[:, -1], exp.floor)
-    ma, mc = float(np.median(fa)), float(np.median(fc))
-    p_same = wilcoxon(fa, fc)
     out = [
-        claim(
-            "Fig. 2",
-            "fig2_same",
-            words["same"],
-            f"final median error aC-REPS {ma:.2g}, C-REPS {mc:.2g} (initial {initial:.3g}; "
-            f"errors below the rounding floor {exp.floor:.2g} count as the floor)",
-            f"Wilcoxon {fmt_p(p_same)}",
-            ea.shape[0],
-            f"{exp.describe(a)} vs {exp.describe(c)}",
-            "rastrigin",
-            verdict_same_optimum(ma, mc, initial),
-            verdict_same_optimum.__doc__,
-        ),
+        same_claim(exp, words["same"]),
         faster_claim(exp, "Fig. 2", "fig2_fast", words["fast"], boot=True),
         divergence_claim(exp, words["div"], studies),
     ]
     return out + best_claims(exp, "Fig. 2")
+
+
+def same_optimum_effects(exp: Experiment) -> tuple[dict, list[dict], str]:
+    """aC-REPS's pick − C-REPS's: the final error (primary), the error at chosen_at and
+    over the last 2,000 episodes (sensitivity), floored at the rounding level, with the
+    margin ``margin_optimum``; and the margin's why."""
+    ea, ep = exp.curve(exp.best("acreps"))
+    ec, ep_c = exp.curve(exp.best("creps"))  # its own evaluations: update_every may differ
+    initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
+    fa, fc = np.maximum(ea, exp.floor), np.maximum(ec, exp.floor)
+    margin, why = margin_optimum(initial)
+    i = results.chosen_index(ep, exp.cfg["chosen_at"])
+    i_c = results.chosen_index(ep_c, exp.cfg["chosen_at"])
+    primary = paired_effect(fa[:, -1], fc[:, -1], "final error", "error", margin)
+    sens = [
+        paired_effect(fa[:, i], fc[:, i_c], f"error at {int(ep[i]):,}", "error", margin),
+        paired_effect(
+            window_mean(fa, ep), window_mean(fc, ep_c), "mean over the last 2,000", "error", margin
+        ),
+    ]
+    return primary, sens, why
+
+
+def same_claim(exp: Experiment, words: str) -> dict:
+    """Fig. 2's "similar optimum": equivalence of the final errors within ±δ."""
+    a, c = exp.best("acreps"), exp.best("creps")
+    e, sens, why = same_optimum_effects(exp)
+    ea, _ = exp.curve(a)
+    ec, _ = exp.curve(c)
+    initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
+    ma = float(np.median(np.maximum(ea[:, -1], exp.floor)))
+    mc = float(np.median(np.maximum(ec[:, -1], exp.floor)))
+    return claim(
+        "Fig. 2",
+        "fig2_same",
+        words,
+        f"final median error aC-REPS {ma:.2g}, C-REPS {mc:.2g} (initial {initial:.3g}; "
+        f"errors below the rounding floor {exp.floor:.2g} count as the floor)",
+        f"Wilcoxon {fmt_p(e['p'])}; TOST ±{e['margin']:.3g} {fmt_p(e['p_equivalence'])}",
+        ea.shape[0],
+        f"{exp.describe(a)} vs {exp.describe(c)}",
+        "rastrigin",
+        None,
+        verdict_equal.__doc__ + f" The {why}." + FAMILY,
+        pairs=ea.shape[0],
+        effect=e,
+        sensitivity=sens,
+        tests={"difference": e["p"], "equivalence": e["p_equivalence"]},
+        decide=lambda t: verdict_equal(t["equivalence"], t["difference"]),
+    )
 
 
 def divergence_table(exp: Experiment) -> list[dict]:
@@ -139,4 +181,5 @@ def divergence_claim(exp: Experiment, paper: str, studies: Path | None) -> dict:
         source,
         verdict,
         verdict_diverge.__doc__ + (" " + both_ridges.__doc__ if with_study else ""),
+        no_effect="a count of runs that diverge, per configuration; no paired statistic",
     )

@@ -11,7 +11,7 @@ import numpy as np
 from jcps.paper.claims_grid import best_claims, grid_best_claims
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import fmt_p, holm_worse, marks, mcnemar_greater, wilcoxon_tables
-from jcps.paper.verdicts import claim, not_tested, verdict_stall, verdict_tables
+from jcps.paper.verdicts import FAMILY, claim, not_tested, verdict_stall, verdict_tables
 
 
 def _good_table(table: list[dict]) -> bool:
@@ -127,6 +127,8 @@ def tables_claim(exp: Experiment, studies: Path | None) -> dict:
         "catapult",
         verdict_tables(n_good),
         verdict_tables.__doc__,
+        no_effect="a count of the marks of the grid's cells; each cell's p, uncorrected and "
+        "Holm- and BH-corrected within its table, is in the Fig. 3(b) tables below",
     )
 
 
@@ -151,7 +153,11 @@ def stall_claim(exp: Experiment) -> dict:
         2 * R,
         f"{exp.describe(a)} vs {exp.describe(c)}",
         "catapult",
-        verdict_stall(n_c, n_a, p),
-        verdict_stall.__doc__,
+        None,
+        verdict_stall.__doc__ + FAMILY,
         pairs=R,
+        tests={"McNemar": p},
+        decide=lambda t: verdict_stall(n_c, n_a, t["McNemar"]),
+        no_effect="a count of stalled runs (paired yes/no outcomes): the McNemar test of "
+        "the discordant pairs enters the family, no location shift to estimate",
     )

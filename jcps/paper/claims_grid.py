@@ -14,13 +14,15 @@ from jcps.paper.stats import (
     first_below,
     fmt,
     fmt_p,
-    per_run_auc,
-    wilcoxon,
+    paired_effect,
+    run_log_auc,
 )
 from jcps.paper.verdicts import (
+    FAMILY,
     MIN_PAIRS,
     NOT_TESTED,
     claim,
+    margin_log_area,
     not_tested,
     verdict_best,
     verdict_better,
@@ -34,28 +36,55 @@ PAPER_BEST = {
 }
 
 
+def log_area_effects(a: tuple, c: tuple, upto: int) -> tuple[dict, list[dict], str]:
+    """Paired effects of two runs' curves ``a`` and ``c`` (each (errors [R, T],
+    episodes, floor)): the primary, per-run log10-area up to ``upto``, with the margin
+    ``margin_log_area`` of the median curves; as sensitivity the log-area up to the
+    final episode and the log10 error at ``upto``. Returns them and the margin's why."""
+    (ea, ep_a, fl_a), (ec, ep_c, fl_c) = a, c
+    initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
+    final = min(np.median(np.maximum(ea[:, -1], fl_a)), np.median(np.maximum(ec[:, -1], fl_c)))
+    margin, why = margin_log_area(initial, float(final))
+    x, y = run_log_auc(ea, ep_a, upto, fl_a), run_log_auc(ec, ep_c, upto, fl_c)
+    primary = paired_effect(x, y, f"per-run log10-area up to {upto:,}", "decades", margin)
+    to_end = (
+        run_log_auc(ea, ep_a, int(ep_a[-1]), fl_a),
+        run_log_auc(ec, ep_c, int(ep_c[-1]), fl_c),
+    )
+    ia, ic = results.chosen_index(ep_a, upto), results.chosen_index(ep_c, upto)
+    at = (np.log10(np.maximum(ea[:, ia], fl_a)), np.log10(np.maximum(ec[:, ic], fl_c)))
+    sensitivity = [
+        paired_effect(*to_end, "per-run log10-area up to the final episode", "decades", margin),
+        paired_effect(*at, f"log10 error at {upto:,}", "decades"),
+    ]
+    return primary, sensitivity, why
+
+
 def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool) -> dict:
     """aC-REPS's pick against C-REPS's: per-run area under the log error up to chosen_at
     (not tested where their results are incomplete: ``Experiment.problems``)."""
     if problem := exp.problems(("creps", "acreps")):
         return not_tested(figure, key, paper, f"incomplete results: {problem}")
     a, c = exp.best("acreps"), exp.best("creps")
-    x, y = per_run_auc(exp, a), per_run_auc(exp, c)
-    p, diff = wilcoxon(x, y), float(np.median(x - y))
-    frac = bootstrap_faster(exp) if boot else None
     ea, ep_a = exp.curve(a)
     ec, ep_c = exp.curve(c)
+    e, sens, why = log_area_effects(
+        (ea, ep_a, exp.floor), (ec, ep_c, exp.floor), exp.cfg["chosen_at"]
+    )
+    x = run_log_auc(ea, ep_a, exp.cfg["chosen_at"], exp.floor)
+    y = run_log_auc(ec, ep_c, exp.cfg["chosen_at"], exp.floor)
+    frac = bootstrap_faster(exp) if boot else None
     lvl = CONVERGED if exp.cfg["env"] == "rastrigin" else None
     stat = (
         f"median per-run log10-area up to {exp.cfg['chosen_at']:,}: aC-REPS {np.median(x):.3g}, "
-        f"C-REPS {np.median(y):.3g} (median paired difference {diff:.3g})"
+        f"C-REPS {np.median(y):.3g} (median paired difference {np.median(x - y):.3g})"
     )
     if lvl is not None:
         stat += (
             f"; median below {lvl:g} after {fmt(first_below(np.median(ea, 0), ep_a, lvl))} vs "
             f"{fmt(first_below(np.median(ec, 0), ep_c, lvl))} episodes"
         )
-    test = f"Wilcoxon {fmt_p(p)}"
+    test = f"Wilcoxon {fmt_p(e['p'])}; gain < {e['margin']:.3g} {fmt_p(e['p_small_gain'])}"
     if frac is not None:
         test += f"; bootstrap of the selection: aC-REPS faster in {frac:.0%} of 200"
     return claim(
@@ -67,9 +96,13 @@ def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool)
         len(x),
         f"{exp.describe(a)} vs {exp.describe(c)}",
         exp.folder.name,
-        verdict_better(p, diff, frac),
-        verdict_better.__doc__,
+        None,
+        verdict_better.__doc__ + f" The {why}." + FAMILY,
         pairs=len(x),
+        effect=e,
+        sensitivity=sens,
+        tests={"difference": e["p"], "small gain": e["p_small_gain"]},
+        decide=lambda t: verdict_better(t["difference"], e["estimate"], frac, t["small gain"]),
     )
 
 
@@ -141,6 +174,8 @@ def best_claims(exp: Experiment, figure: str) -> list[dict]:
                 exp.folder.name,
                 verdict,
                 rule,
+                no_effect="a selection among configurations (bootstrap CI overlap of the "
+                "medians, ties by log-area), not a paired test",
             )
         )
     return out

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from jcps.experiment import names
+from jcps.paper.claims_grid import log_area_effects
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import (
     ALPHA,
@@ -23,41 +24,35 @@ from jcps.paper.stats import (
     holm_worse,
     marks,
     run_log_auc,
-    wilcoxon,
     wilcoxon_tables,
 )
-from jcps.paper.verdicts import NOT_REPRODUCED, PARTLY, REPRODUCED, claim, not_tested
+from jcps.paper.verdicts import (
+    FAMILY,
+    INCONCLUSIVE,
+    NOT_REPRODUCED,
+    PARTLY,
+    REPRODUCED,
+    claim,
+    not_tested,
+    verdict_noninferior,
+)
 
 ENVS = ("rastrigin", "catapult")
 VARIANTS = ("accmaes", "accmaes_draw")
 FIGURE = "outlook"
 
 
-def _auc(exp: Experiment, row: dict, upto: int) -> np.ndarray:
-    err, ep = exp.curve(row)
-    return run_log_auc(err, ep, upto, exp.floor)
-
-
-def _verdict_as_fast(p: float, diff: float) -> str:
-    """ "At least as fast", on the per-run log-area up to chosen_at (paired Wilcoxon;
-    there is no equivalence margin): reproduced if C-CMA-ES's is significantly lower,
-    or not significantly different with a median paired difference ≤ 0; partly if not
-    significantly different but its median is worse; not reproduced if significantly
-    larger."""
-    if p < ALPHA:
-        return REPRODUCED if diff < 0 else NOT_REPRODUCED
-    return REPRODUCED if diff <= 0 else PARTLY
-
-
-def _verdict_variant(p: float, diff: float, worse_after_holm: int) -> str:
+def _verdict_variant(p: float, diff: float, worse_after_holm: int, p_small: float) -> str:
     """Reproduced if the variant's pick has a significantly lower per-run log-area up to
-    chosen_at than C-CMA-ES's pick (paired Wilcoxon p < 0.05, median difference < 0)
-    and no grid cell is significantly worse at the final episode after Holm's
-    correction; partly if only the first holds; not reproduced otherwise. The cell
-    marks are Fig. 3(b)'s (+ better, o no detectable difference, − worse)."""
+    chosen_at than C-CMA-ES's pick (paired Wilcoxon, Hodges–Lehmann effect < 0) and no
+    grid cell is significantly worse at the final episode after Holm's correction
+    over the grid; partly if only the first holds; not reproduced if its log-area is
+    significantly larger or its gain is shown smaller than δ (one-sided, p < 0.05);
+    inconclusive otherwise. The cell marks are Fig. 3(b)'s (+ better, o no detectable
+    difference, − worse)."""
     if p < ALPHA and diff < 0:
         return REPRODUCED if worse_after_holm == 0 else PARTLY
-    return NOT_REPRODUCED
+    return NOT_REPRODUCED if (p < ALPHA and diff > 0) or p_small < ALPHA else INCONCLUSIVE
 
 
 def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
@@ -78,13 +73,13 @@ def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
     if a is None or c is None:
         return not_tested(FIGURE, key, paper, "no C-CMA-ES or C-REPS results")
     upto = min(cma.cfg["chosen_at"], reps.cfg["chosen_at"])
-    x, y = _auc(cma, a, upto), _auc(reps, c, upto)
-    p, diff = wilcoxon(x, y), float(np.median(x - y))
     ea, ep_a = cma.curve(a)
     ec, ep_c = reps.curve(c)
+    e, sens, why = log_area_effects((ea, ep_a, cma.floor), (ec, ep_c, reps.floor), upto)
+    x, y = run_log_auc(ea, ep_a, upto, cma.floor), run_log_auc(ec, ep_c, upto, reps.floor)
     stat = (
         f"median per-run log10-area up to {upto:,}: C-CMA-ES {np.median(x):.3g}, C-REPS "
-        f"{np.median(y):.3g} (median paired difference {diff:.3g}); final medians "
+        f"{np.median(y):.3g} (median paired difference {np.median(x - y):.3g}); final medians "
         f"{np.median(np.maximum(ea[:, -1], cma.floor)):.3g} vs "
         f"{np.median(np.maximum(ec[:, -1], reps.floor)):.3g} (floored at the rounding level)"
     )
@@ -97,13 +92,17 @@ def as_fast_claim(cma: Experiment, reps: Experiment) -> dict:
         key,
         paper,
         stat,
-        f"Wilcoxon {fmt_p(p)}",
+        f"Wilcoxon {fmt_p(e['p'])}; non-inferiority +{e['margin']:.3g} {fmt_p(e['p_noninferior'])}",
         len(x),
         f"{cma.describe(a)} vs {reps.describe(c)}",
         f"{cma.folder.name}, {reps.folder.name}",
-        _verdict_as_fast(p, diff),
-        _verdict_as_fast.__doc__,
+        None,
+        verdict_noninferior.__doc__ + f" The {why}." + FAMILY,
         pairs=len(x),
+        effect=e,
+        sensitivity=sens,
+        tests={"difference": e["p"], "non-inferiority": e["p_noninferior"]},
+        decide=lambda t: verdict_noninferior(t["non-inferiority"], t["difference"], e["estimate"]),
     )
 
 
@@ -125,32 +124,44 @@ def variant_claims(cma: Experiment) -> list[dict]:
             out.append(not_tested(FIGURE, key, paper, f"no {v} or ccmaes results"))
             continue
         tables = wilcoxon_tables(cma, v, "ccmaes")
-        x, y = _auc(cma, pick, cma.cfg["chosen_at"]), _auc(cma, base, cma.cfg["chosen_at"])
-        p, diff = wilcoxon(x, y), float(np.median(x - y))
+        upto = cma.cfg["chosen_at"]
+        ea, ep = cma.curve(pick)
+        eb, ep_b = cma.curve(base)
+        e, sens, why = log_area_effects((ea, ep, cma.floor), (eb, ep_b, cma.floor), upto)
+        x, y = run_log_auc(ea, ep, upto, cma.floor), run_log_auc(eb, ep_b, upto, cma.floor)
         worse = holm_worse(tables["final"])
         final = marks(tables["final"])
         stat = (
             f"picks: median per-run log10-area {np.median(x):.3g} vs {np.median(y):.3g} "
-            f"(paired difference {diff:.3g}); cells at the final episode `{final}` "
-            f"({final.count('+')} better, {final.count('−')} worse, {worse} worse after Holm)"
+            f"(paired difference {np.median(x - y):.3g}); cells at the final episode "
+            f"`{final}` ({final.count('+')} better, {final.count('−')} worse, {worse} worse "
+            "after Holm)"
         )
-        verdict = _verdict_variant(p, diff, worse)
         out.append(
             claim(
                 FIGURE,
                 key,
                 paper,
                 stat,
-                f"Wilcoxon {fmt_p(p)} (picks)",
+                f"Wilcoxon {fmt_p(e['p'])} (picks); gain < {e['margin']:.3g} "
+                f"{fmt_p(e['p_small_gain'])}",
                 len(x),
                 f"{cma.describe(pick)} vs {cma.describe(base)}",
                 cma.folder.name,
-                verdict,
-                _verdict_variant.__doc__,
+                None,
+                _verdict_variant.__doc__ + f" The {why}." + FAMILY,
                 pairs=len(x),
+                effect=e,
+                sensitivity=sens,
+                tests={"difference": e["p"], "small gain": e["p_small_gain"]},
+                decide=_variant_decide(e["estimate"], worse),
             )
         )
     return out
+
+
+def _variant_decide(diff: float, worse: int):
+    return lambda t: _verdict_variant(t["difference"], diff, worse, t["small gain"])
 
 
 def claims(root: Path) -> list[dict]:

@@ -15,8 +15,28 @@ import numpy as np
 
 from jcps.experiment import names, results
 from jcps.paper.results_folder import input_problem
-from jcps.paper.stats import ALPHA, REGIONS, fmt_p, region_errors, wilcoxon, window_mean
-from jcps.paper.verdicts import NOT_REPRODUCED, REPRODUCED, claim, not_tested
+from jcps.paper.stats import (
+    ALPHA,
+    REGIONS,
+    benjamini_hochberg,
+    fmt,
+    fmt_p,
+    holm,
+    paired_effect,
+    region_errors,
+    wilcoxon,
+    window_mean,
+)
+from jcps.paper.verdicts import (
+    FAMILY,
+    INCONCLUSIVE,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    claim,
+    margin_error,
+    margin_optimum,
+    not_tested,
+)
 
 FOLDERS = ("catapult_continuous", "rastrigin2d_continuous")
 FIGURE = "outlook (continuous selection)"
@@ -89,6 +109,7 @@ def _comparison(folder: Path, manifest: dict, runs: dict) -> dict:
                 "last_2000_p": wilcoxon(window_mean(xa, ep), window_mean(xb, ep)),
                 "n": len(x),
             }
+            test["effects"] = _effects(x, y, xa, xb, ep, catapult)
             if catapult:
                 fa = region_errors(
                     folder, {"final_context_errors": by[(base, a)]["final_context_errors"]}
@@ -98,16 +119,50 @@ def _comparison(folder: Path, manifest: dict, runs: dict) -> dict:
                 )
                 test["regions_p"] = {k: wilcoxon(fa[k], fb[k]) for k in REGIONS}
             tests.append(test)
+    _correct(tests)
     return {"env": manifest["config"]["env"], "rows": rows, "tests": tests}
 
 
-def _verdict_gain(p: float, diff: float) -> str:
+def _effects(x, y, xa, xb, ep, catapult: bool) -> dict:
+    """``paired_effect`` of the final errors (primary) and of the last 2,000 episodes'
+    means (sensitivity), each with its margin and the margin's why: on the catapult
+    ``margin_error`` of the reference, on the Rastrigin ``margin_optimum``."""
+    wa, wb = window_mean(xa, ep), window_mean(xb, ep)
+    out = {}
+    for name, (u, v), what in (
+        ("final", (x, y), "final error"),
+        ("last_2000", (wa, wb), "mean error over the last 2,000 episodes"),
+    ):
+        if catapult:
+            margin, why = margin_error(np.median(v), f"D-UCB's median {what}")
+        else:
+            margin, why = margin_optimum(np.median(np.concatenate([xa[:, 0], xb[:, 0]])))
+        out[name] = paired_effect(u, v, what, "m" if catapult else "error", margin)
+        out[name]["margin_why"] = why
+    return out
+
+
+def _correct(tests: list[dict]) -> None:
+    """Holm and BH over the table's final and last-2,000 p-values (its own family)."""
+    p = [t[k] for t in tests for k in ("final_p", "last_2000_p")]
+    if not p:
+        return
+    h, b = iter(holm(p)), iter(benjamini_hochberg(p))
+    for t in tests:
+        for k in ("final_p", "last_2000_p"):
+            t[k.replace("_p", "_p_holm")], t[k.replace("_p", "_p_bh")] = next(h), next(b)
+
+
+def _verdict_gain(p: float, diff: float, p_small: float) -> str:
     """Errors below the results' floor (float32 rounding) are clipped to it first.
     Reproduced if the continuous selection's final errors are significantly lower
-    than D-UCB's (paired Wilcoxon p < 0.05, in the direction of the median paired
-    difference, or of the mean where the median is 0); otherwise "not reproduced":
-    with p ≥ 0.05 no detectable difference, with p < 0.05 significantly worse."""
-    return REPRODUCED if p < ALPHA and diff < 0 else NOT_REPRODUCED
+    than D-UCB's (paired Wilcoxon, Hodges–Lehmann effect < 0, or the mean paired
+    difference where that is 0); not reproduced if they
+    are significantly higher or the gain is shown smaller than δ (one-sided, p <
+    0.05); inconclusive otherwise."""
+    if p < ALPHA:
+        return REPRODUCED if diff < 0 else NOT_REPRODUCED
+    return NOT_REPRODUCED if p_small < ALPHA else INCONCLUSIVE
 
 
 def claims(root: Path) -> list[dict]:
@@ -155,18 +210,26 @@ def _gain_claim(comp: dict, t: dict, key: str, paper: str, folder: str) -> dict:
         f"difference median {t['final_diff_median']:.3g}, mean {t['final_diff_mean']:.3g}; "
         f"runs above 0.1: {c['above_0.1']} vs {a['above_0.1']} of {c['n']}"
     )
+    e = t["effects"]["final"]
+    direction = e["estimate"] or t["final_diff_mean"]  # HL of 0: the mean's sign
+    why = e["margin_why"]
     return claim(
         FIGURE,
         key,
         paper,
         stat,
-        f"Wilcoxon {fmt_p(t['final_p'])}; last 2,000: {fmt_p(t['last_2000_p'])}",
+        f"Wilcoxon {fmt_p(t['final_p'])}; last 2,000: {fmt_p(t['last_2000_p'])}; gain < "
+        f"{e['margin']:.3g} {fmt_p(e['p_small_gain'])}",
         t["n"],
         f"{t['method']}+continuous vs {t['method']}+active",
         folder,
-        _verdict_gain(t["final_p"], t["final_diff_median"] or t["final_diff_mean"]),
-        _verdict_gain.__doc__,
+        None,
+        _verdict_gain.__doc__ + f" The {why}." + FAMILY,
         pairs=t["n"],
+        effect=e,
+        sensitivity=[t["effects"]["last_2000"]],
+        tests={"difference": e["p"], "small gain": e["p_small_gain"]},
+        decide=lambda x: _verdict_gain(x["difference"], direction, x["small gain"]),
     )
 
 
@@ -199,14 +262,22 @@ def markdown(t: dict) -> list[str]:
             "Paired by seed; Δ = challenger − reference (negative: the challenger's errors "
             "are lower).",
             "",
-            "| method | challenger vs reference | median Δ final | p final | "
-            "median Δ last 2,000 | p last 2,000 |",
-            "|---|---|---|---|---|---|",
+            "| method | challenger vs reference | median Δ final | HL Δ final [95 % CI] | "
+            "p final | Holm | BH | median Δ last 2,000 | p last 2,000 | Holm | BH |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for x in comp["tests"]:
+            e = x["effects"]["final"]
             lines.append(
                 f"| {x['method']} | {x['challenger']} vs {x['reference']} | "
-                f"{x['final_diff_median']:.3g} | {x['final_p']:.2g} | "
-                f"{x['last_2000_diff_median']:.3g} | {x['last_2000_p']:.2g} |"
+                f"{x['final_diff_median']:.3g} | {e['estimate']:.3g} [{fmt(e['ci_low'])}, "
+                f"{fmt(e['ci_high'])}] | {x['final_p']:.2g} | {x['final_p_holm']:.2g} | "
+                f"{x['final_p_bh']:.2g} | {x['last_2000_diff_median']:.3g} | "
+                f"{x['last_2000_p']:.2g} | {x['last_2000_p_holm']:.2g} | "
+                f"{x['last_2000_p_bh']:.2g} |"
             )
+        lines += [
+            "",
+            "Holm and BH: corrected over this table's p-values (final and last 2,000).",
+        ]
     return lines

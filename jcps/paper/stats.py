@@ -104,7 +104,20 @@ def wilcoxon_tables(
                     else f"{int(ep[-1]) - LAST_WINDOW}-{int(ep[-1])}",
                 }
             )
+    for table in tables.values():
+        correct_table(table)
     return tables
+
+
+def correct_table(table: list[dict]) -> None:
+    """Holm and BH over one table's cells (its own family): each row's ``p_holm``,
+    ``p_bh`` and ``result_holm`` (its mark after Holm: "o" where no longer < 0.05)."""
+    if not table:
+        return
+    p = [r["p_value"] for r in table]
+    for r, h, b in zip(table, holm(p), benjamini_hochberg(p), strict=True):
+        r["p_holm"], r["p_bh"] = float(h), float(b)
+        r["result_holm"] = r["result"] if h < ALPHA else "o"
 
 
 # --- effect sizes, equivalence, power and multiplicity -------------------------------
@@ -226,7 +239,8 @@ def paired_effect(x, y, snapshot: str, units: str, margin: float | None = None) 
     Hodges–Lehmann estimate with its 95 % interval, the minimal detectable shift at 80 %
     power, the two-sided Wilcoxon p and, with a ``margin``, the equivalence (TOST),
     non-inferiority (not worse by the margin) and non-superiority (no gain of the
-    margin) p-values. Plain floats, for the report's JSON."""
+    margin) p-values. Plain floats (None for an interval or MDE that too few pairs
+    cannot give), for the report's JSON."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"paired_effect needs two equal 1-d arrays, got {x.shape}, {y.shape}")
@@ -237,9 +251,9 @@ def paired_effect(x, y, snapshot: str, units: str, margin: float | None = None) 
         "units": units,
         "n": int(d.size),
         "estimate": est,
-        "ci_low": lo,
-        "ci_high": hi,
-        "mde": mde_paired(d),
+        "ci_low": lo if np.isfinite(lo) else None,  # None: too few pairs for an interval
+        "ci_high": hi if np.isfinite(hi) else None,
+        "mde": mde_paired(d) if d.size >= 2 else None,
         "p": wilcoxon(x, y),
     }
     if margin is not None:

@@ -11,7 +11,7 @@ import numpy as np
 from jcps.experiment import results
 from jcps.paper.claims_fig5 import active_comparison
 from jcps.paper.results_folder import Experiment
-from jcps.paper.stats import marks, wilcoxon_tables
+from jcps.paper.stats import benjamini_hochberg, holm, marks, wilcoxon_tables
 
 FIG5_STUDIES = {
     "catapult_active": "the paper's protocol (monotonic progress over V̂)",
@@ -44,6 +44,7 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
                     "hill_active": pt["regions"]["[5, 7]"][0],
                     "hill_round_robin": pt["regions"]["[5, 7]"][1],
                     "hill_p": pt["regions"]["[5, 7]"][2],
+                    "final_effect": [pt["effects"]["final"][k] for k in EFFECT_KEYS],
                     "rho_positive": pt.get("rho_positive"),
                     "arm_share": pt.get("arm_share"),
                     "source": results.provenance_line(comp["provenance"]),
@@ -51,7 +52,23 @@ def fig5_study_rows(root: Path, studies: Path | None) -> list[dict]:
                     "round_robin_batch": _batch_of(folder, "creps+round_robin__ue200.npz"),
                 }
             )
+    correct_rows(rows, ("final_p", "hill_p"))
     return rows
+
+
+EFFECT_KEYS = ("estimate", "ci_low", "ci_high")
+
+
+def correct_rows(rows: list[dict], keys: tuple[str, ...]) -> None:
+    """Holm and BH over the ``keys`` p-values of all ``rows`` (the table's family):
+    ``<key>_holm`` and ``<key>_bh`` beside each."""
+    p = [r[k] for r in rows for k in keys]
+    if not p:
+        return
+    h, b = iter(holm(p)), iter(benjamini_hochberg(p))
+    for r in rows:
+        for k in keys:
+            r[f"{k}_holm"], r[f"{k}_bh"] = float(next(h)), float(next(b))
 
 
 def _batch_of(folder: Path, name: str) -> int | None:
@@ -90,7 +107,8 @@ def fig5_round_robin_note(rows: list[dict]) -> str | None:
 
 def ridge_study_rows(studies: Path | None) -> list[dict]:
     """Catapult at update every 200: medians at 7,400 and 15,000 and the three tables,
-    per (ridge, ridge_constant, σ0)."""
+    per (ridge, ridge_constant, σ0): the marks uncorrected and after Holm over each
+    table of the study (``wilcoxon_tables``' ``result_holm``)."""
     if studies is None or not (studies / "catapult_ridge" / "manifest.json").exists():
         return []
     exp = Experiment(studies / "catapult_ridge")
@@ -106,8 +124,9 @@ def ridge_study_rows(studies: Path | None) -> list[dict]:
                     continue
                 row[f"{method}_eps{r['epsilon']:g}"] = (r["chosen_median"], r["final_median"])
         for name, t in tables.items():
-            mine = [r for r in t if point(r) == (ridge, rc, s0)]
-            row[name] = marks(sorted(mine, key=lambda r: r["epsilon"]))
+            mine = sorted([r for r in t if point(r) == (ridge, rc, s0)], key=lambda r: r["epsilon"])
+            row[name] = marks(mine)
+            row[f"{name}_holm"] = "".join(r["result_holm"] for r in mine)
         out.append(row)
     return out
 
