@@ -499,3 +499,30 @@ def test_claim_effects_and_corrected_p_agree_with_a_recomputation(paper_report):
     for c in rep["claims"]:  # every tested row has an effect with its interval, or says why not
         if c["verdict"] != report.NOT_TESTED:
             assert (c["effect"] is not None and c["effect"]["mde"] is not None) or c["no_effect"]
+
+
+def test_three_way_verdict_rules():
+    """Each rule: shown → reproduced, its opposite or absence within δ shown → not
+    reproduced, neither → inconclusive; "partly" only in the rules that name it."""
+    R, P, N, I = report.REPRODUCED, report.PARTLY, report.NOT_REPRODUCED, report.INCONCLUSIVE
+    v = verdicts
+    assert v.verdict_equal(0.01, 0.5) == R  # equivalent
+    assert v.verdict_equal(0.01, 0.01) == R  # equivalent within δ though detectably different
+    assert v.verdict_equal(0.3, 0.01) == N  # different, not equivalent
+    assert v.verdict_equal(0.3, 0.5) == I  # neither
+    assert v.verdict_noninferior(0.01, 0.5, 0.1) == R
+    assert v.verdict_noninferior(0.3, 0.01, 0.1) == N  # significantly worse
+    assert v.verdict_noninferior(0.3, 0.5, 0.1) == I
+    assert v.verdict_better(0.01, -1.0) == R
+    assert v.verdict_better(0.01, 1.0) == N  # significantly the other way
+    assert v.verdict_better(0.5, -1.0, p_small=0.01) == N  # the gain is below δ
+    assert v.verdict_better(0.5, -1.0, p_small=0.5) == I
+    assert v.verdict_better(0.01, -1.0, boot=0.5) == P  # the rule's named middle case
+    assert v.verdict_better(0.5, -1.0, boot=0.99) == P
+    assert v.verdict_better(0.5, -1.0, boot=0.5, p_small=0.5) == I
+    assert v.verdict_hill(0.01, -1.0, 1.0, 0.01) == R
+    assert v.verdict_hill(0.01, -1.0, 1.0, 0.5) == P
+    assert v.verdict_hill(0.5, -1.0, 1.0, 0.5, p_small=0.5) == I
+    assert v.verdict_stall(1, 2, 0.9) == N and v.verdict_stall(3, 0, 0.01) == R
+    assert v.verdict_stall(3, 1, 0.2) == P
+    assert v.verdict_arm(0, 0) == I and v.verdict_arm(0, 1) == N and v.verdict_arm(3) == R

@@ -34,7 +34,7 @@ def arm_claim(exp: Experiment, words: str) -> dict:
     ea, ep_a = exp.curve(a)
     ec, ep_c = exp.curve(c)
     upto = exp.cfg["chosen_at"]
-    e, sens, why = log_area_effects((ea, ep_a, exp.floor), (ec, ep_c, exp.floor), upto)
+    e, sens, _ = log_area_effects((ea, ep_a, exp.floor), (ec, ep_c, exp.floor), upto)
     x, y = run_log_auc(ea, ep_a, upto, exp.floor), run_log_auc(ec, ep_c, upto, exp.floor)
     final = paired_effect(ea[:, -1], ec[:, -1], "final landing error", "m")
     lo, hi = bootstrap_iqr_difference(ea[:, -1], ec[:, -1])
@@ -66,7 +66,7 @@ def arm_claim(exp: Experiment, words: str) -> dict:
         f"{exp.describe(a)} vs {exp.describe(c)}",
         "arm",
         None,
-        verdict_arm.__doc__ + f" The log-area's {why}." + FAMILY,
+        verdict_arm.__doc__ + FAMILY,
         pairs=ea.shape[0],
         effect=e,
         sensitivity=[final, *sens],

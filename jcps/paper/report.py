@@ -287,7 +287,7 @@ def _md_margin(c: dict) -> str:
             h = tests[name]["p_holm"] if "p_holm" in tests[name] else tests[name]["p"]
             shown = "shown" if h < ALPHA else "not shown"
             return f"{word}{fmt(e['margin'])}: {shown} (Holm p {fmt(h, 2)})"
-    return f"δ = {fmt(e['margin'])}"
+    return "n/a: no margin test in this rule"
 
 
 def _md_claim_row(c: dict) -> list:
