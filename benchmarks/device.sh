@@ -7,7 +7,8 @@
 # (python -m benchmarks.scaling -> results/bench/scaling_gpu.*), "probe" (does the
 # Pallas SOR kernel work on this GPU? if not, later sweeps and benchmarks get --pubsve-impl xla) or
 # "reproduce" (python -m jcps.reproduce --profile paper, all experiments and figures,
-# into results/paper_gpu) or "study:NAME" (experiments/studies/NAME.toml, results in
+# into results/paper_gpu; "reproduce:ROOT" into ROOT: a second one reuses the
+# compilation cache of the first) or "study:NAME" (experiments/studies/NAME.toml, results in
 # results/paper/studies/NAME) or "heldout:NAME" (experiments/NAME.toml at 100 runs, for
 # picking configurations on one half of the seeds and testing them on the other, results
 # in results/heldout/NAME) or "power:NAME:RUNS" (experiments/NAME.toml, or
@@ -41,8 +42,9 @@ for item in "$@"; do
   echo "== $item: $left s left"
   case "$item" in
     probe) timeout "$left" python3 -m benchmarks.probe || impl=(--pubsve-impl xla) ;;
-    reproduce) timeout "$left" python3 -m jcps.paper.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
-      --results results/paper_gpu 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
+    reproduce|reproduce:*) root=results/paper_gpu; [ "$item" != reproduce ] && root=${item#reproduce:}
+      timeout "$left" python3 -m jcps.paper.reproduce --profile paper ${impl[@]+"${impl[@]}"} \
+      --results "$root" 2>&1 | tr '\r' '\n' | grep -v -E "it/s\]$|^\s*$" | tail -60 ;;
     bench) timeout "$left" python3 -m benchmarks.run --out results/bench/gpu.json ${impl[@]+"${impl[@]}"} 2>&1 | tail -40 ;;
     update_cost) timeout "$((left < 150 ? left : 150))" python3 -m benchmarks.update_cost --runs 250 ${impl[@]+"${impl[@]}"} \
       --out results/bench/update_cost_gpu.json 2>&1 | tail -12 ;;
