@@ -9,8 +9,13 @@ the data's provenance and a verdict. No number of the report is typed by hand.
 
 Tests are paired wherever the compared runs share seeds (every configuration of a
 sweep uses the same seed keys): Wilcoxon's signed-rank test, two-sided, p < 0.05.
-A p-value at or above 0.05 is reported as "no detectable difference", whatever the
-direction of the means.
+Every claim row carries its declared primary statistic's effect (Hodges–Lehmann
+estimate of the paired differences with its 95 % interval, the minimal detectable
+shift at its n; the other snapshots as sensitivity) and the p-values its verdict
+reads, uncorrected and corrected over the report's whole family (Holm, which the
+verdicts use; Benjamini–Hochberg beside it: ``verdicts.apply_family``). Sameness
+claims are tested for equivalence within a margin stated in their rule, difference
+claims for a gain below it: p ≥ 0.05 alone is "inconclusive", never a verdict.
 
 Partial or broken folders are said so, never read as whole: the provenance table
 counts each folder's configuration files read of those its manifest lists ("4 of 6")
@@ -23,10 +28,12 @@ This module assembles the report (``build``: plain data, written as JSON; ``mark
 and holds its command (``main``). The parts, each importing only those listed before it:
 
 - ``results_folder``: ``Experiment``, one results folder and its selection's picks;
-- ``stats``: the statistics (paired tests, bootstraps, per-run effects, Fig. 3(b)'s
-  Wilcoxon tables) and how numbers are printed;
-- ``verdicts``: the verdict words, one claim row (``claim``) and every verdict rule of
-  Figs. 1-5 (each ``verdict_*`` function says its rule);
+- ``stats``: the statistics (paired tests, effect sizes with intervals, equivalence
+  tests, MDE, Holm and BH, bootstraps, per-run effects, Fig. 3(b)'s Wilcoxon tables)
+  and how numbers are printed;
+- ``verdicts``: the verdict words, one claim row (``claim``), the family correction
+  (``apply_family``), the margins and every verdict rule of Figs. 1-5 (each
+  ``verdict_*`` function says its rule);
 - ``claims_grid`` (claims of every grid: faster, best configuration), then
   ``claims_fig1`` ... ``claims_fig5``: the claims of each figure;
 - ``studies``: the tables of the studies; ``report_outlook`` and ``report_selection``:

@@ -202,7 +202,10 @@ def markdown(t: dict) -> list[str]:
             for name, rows in pairs.items():
                 ues = sorted({r["update_every"] for r in rows})
                 cells = "; ".join(
-                    f"N = {ue}: `{marks([r for r in rows if r['update_every'] == ue])}`"
+                    f"N = {ue}: `{marks([r for r in rows if r['update_every'] == ue])}` "
+                    "(after Holm `"
+                    + "".join(r["result_holm"] for r in rows if r["update_every"] == ue)
+                    + "`)"
                     for ue in ues
                 )
                 lines.append(f"**{names.label(v)} vs C-CMA-ES, {name}**: {cells} (σ0 ascending)")

@@ -168,7 +168,9 @@ def hodges_lehmann(d, confidence: float = 0.95) -> tuple[float, float, float]:
     signed-rank test: [W_(c+1), W_(M−c)] of the M sorted Walsh averages, with c the
     largest count of P(T+ <= c) <= (1 − confidence)/2 — the exact signed-rank
     distribution for n <= 50 pairs, its normal approximation (continuity-corrected)
-    above. Where n is too small for any interval at this confidence (c < 0) the
+    above (ties and zero differences, e.g. runs at the rounding floor, are not
+    corrected for: the Walsh averages carry them, the count c is that of untied
+    ranks). Where n is too small for any interval at this confidence (c < 0) the
     interval is the whole line (−inf, inf)."""
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
