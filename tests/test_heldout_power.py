@@ -95,10 +95,12 @@ def test_power_analysis_of_the_100_runs_against_numpy():
 
 
 def test_paired_comparison_against_scipy():
+    from jcps.paper.verdicts import MARGIN_FRACTION
+
     rng = np.random.default_rng(3)
     y = rng.gamma(4.0, 0.15, 300)
     x = y + rng.normal(-0.03, 0.05, 300)
-    r = claims_power.paired_comparison(x, y, margin=0.03)
+    r = claims_power.paired_comparison(x, y)
     d = x - y
     assert r["active"][0] == pytest.approx(x.mean()) and r["round_robin"][1] == pytest.approx(
         y.std(ddof=1) / np.sqrt(300)
@@ -106,12 +108,27 @@ def test_paired_comparison_against_scipy():
     assert r["hl"][0] == pytest.approx(_walsh_median(d), abs=1e-12)
     assert r["hl"][1] < r["hl"][0] < r["hl"][2]
     assert r["p"] == pytest.approx(scipy.stats.wilcoxon(x, y).pvalue)
-    m = 0.03 * y.mean()
+    m = MARGIN_FRACTION * np.median(y)  # the claim table's margin: a fraction of the median
     tost = max(
         scipy.stats.wilcoxon(d + m, alternative="greater").pvalue,
         scipy.stats.wilcoxon(d - m, alternative="less").pvalue,
     )
     assert r["margin"] == pytest.approx(m) and r["tost_p"] == pytest.approx(tost)
+
+
+def test_as_fig5_root_keeps_one_grid_point(tmp_path):
+    point = claims_power.as_fig5_root(
+        POWER / "fig5_gamma_3000", 10.0, tmp_path, PAPER / "catapult_active/test_contexts.npz"
+    )
+    assert point == "γ = 10"
+    manifest, runs = results.load_runs(tmp_path / "catapult_active")
+    assert manifest["config"]["grid"]["gamma"] == [10.0]
+    raw = _npz(POWER / "fig5_gamma_3000/creps+active__ue200.npz")
+    g = int(np.flatnonzero(raw["gamma"] == 10.0)[0])
+    got = runs[("creps+active", 200)]
+    assert got["test_error"].shape == (1, 3000, 51)
+    assert np.array_equal(got["test_error"][0], raw["test_error"][g])
+    assert np.array_equal(got["episodes"], raw["episodes"])
 
 
 def test_finding_words():
@@ -273,3 +290,44 @@ def test_compare_counts_a_shifted_configuration_outside(tmp_path):
     raw = _npz(PAPER / "catapult_active/creps+active__ue200.npz")["test_error"][0][:, -1]
     final = next(r for r in off if r["statistic"] == "final median")
     assert final["a"][0] == pytest.approx(np.median(raw.astype(np.float64)))
+
+
+def test_scaled_claims_read_the_3000_runs():
+    scaled = claims_power.scaled_claims(POWER, PAPER)
+    assert [v["folder"] for v in scaled] == list(claims_power.SCALED)
+    assert all(
+        [c["id"] for c in v["claims"]] == ["fig5_early", "fig5_long", "fig5_hill"] for v in scaled
+    )
+    raw = _npz(POWER / "catapult_active_3000/creps+active__ue200.npz")["test_error"][0][:, -1]
+    long = scaled[0]["claims"][1]
+    assert long["n"] == 3000
+    assert f"final mean error active {raw.astype(np.float64).mean():.3f}" in long["statistic"]
+    assert all("verdict_uncorrected" in c for v in scaled for c in v["claims"])
+
+
+def test_power_tables_gate_on_the_experiment(tmp_path):
+    shutil.copytree(POWER / "fig5_best_reward_3000", tmp_path / "fig5_best_reward_3000")
+    f = tmp_path / "fig5_best_reward_3000/manifest.json"
+    m = json.loads(f.read_text())
+    m["config"]["hyper"]["ridge"] = 1e-10
+    f.write_text(json.dumps(m))
+    rows, skipped = claims_power.power_rows(tmp_path, PAPER)
+    assert rows == [] and skipped == {"fig5_best_reward_3000": ["hyper.ridge"]}
+
+
+def test_with_best_marks_the_given_picks():
+    exp = Experiment(HELDOUT / "rastrigin")
+    first = claims_heldout.subset(exp, np.arange(50))
+    other = next(r for r in exp.rows if r["method"] == "creps" and not r["best"])
+    picked = claims_heldout.with_best(exp, {"creps": other})
+    best = [r for r in picked.rows if r["best"] and r["method"] == "creps"]
+    assert len(best) == 1
+    assert (best[0]["update_every"], best[0]["epsilon"]) == (
+        other["update_every"],
+        other["epsilon"],
+    )
+    assert picked.best("acreps") == exp.best("acreps") and exp.best("creps") is not other
+    h = claims_heldout.heldout(HELDOUT / "rastrigin", Experiment(PAPER / "rastrigin"))
+    a, c = first.best("acreps"), first.best("creps")
+    assert h["claim"]["configuration"] == f"{exp.describe(a)} vs {exp.describe(c)}"
+    assert h["claim"]["n"] == 50

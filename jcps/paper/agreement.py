@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 
 from jcps.experiment import results
 from jcps.paper.results_folder import Experiment
@@ -36,6 +37,9 @@ FOLDERS = ("rastrigin", "catapult", "arm", "catapult_active")
 # which the archive leaves out; taken from the root's folder of the same experiment.
 AUX_FILES = ("test_contexts.npz", "terrain.npz", "landscape.npz")
 STATISTICS = ("final median", "median at chosen_at", "log-area median")
+# P(|Z| < 1.96/√2): how often one of two independent equal-size samples' medians lies in
+# the other's 95 % interval when both come from one distribution (normal limit)
+INDEPENDENT = float(2 * scipy.stats.norm.cdf(1.959964 / np.sqrt(2)) - 1)
 # Keys of a config that make it another experiment where they differ (n_runs, names,
 # the profile's labels and the pinned eta_floor default are not among them).
 SAME_KEYS = ("env", "env_kwargs", "seed", "dtype", "features", "n_episodes", "chosen_at")
@@ -146,24 +150,28 @@ def fraction_inside(rows: list[dict], skip_degenerate: bool = False) -> tuple[in
     return sum(r["a_in_b"] + r["b_in_a"] for r in rows), 2 * len(rows)
 
 
-def claim_verdicts(root: Path) -> dict[str, str]:
-    """{claim id: verdict} of Figs. 2-5 on ``root`` without the studies."""
+def claim_verdicts(root: Path) -> dict[str, tuple[str, str]]:
+    """{claim id: (verdict, uncorrected verdict)} of Figs. 2-5 on ``root`` without the
+    studies, Holm over those claims' tests (``verdicts.apply_family``)."""
     # imported here: the claims are only needed for the flips (config_differences is
     # read by modules that do not test claims)
     from jcps.paper.claims_fig2 import fig2_claims
     from jcps.paper.claims_fig3 import fig3_claims
     from jcps.paper.claims_fig4 import fig4_claims
     from jcps.paper.claims_fig5 import fig5_claims
+    from jcps.paper.verdicts import apply_family
 
     claims = fig2_claims(root, None) + fig3_claims(root, None)
     claims += fig4_claims(root) + fig5_claims(root, None)
-    return {c["id"]: c["verdict"] for c in claims}
+    apply_family(claims)
+    return {c["id"]: (c["verdict"], c["verdict_uncorrected"]) for c in claims}
 
 
 def agreement(root: Path, archive: Path | None = None, flips: bool = True) -> dict | None:
     """The cross-machine table of ``root`` against ``archive`` (default: ``ARCHIVE``
     beside the root); None where there is no archive. A folder whose experiment differs
-    (``config_differences``) is listed as not compared, with the keys."""
+    (``config_differences``) is listed as not compared, with the keys; the verdicts are
+    compared (``flips``) only where every folder is the same experiment on both."""
     root = Path(root)
     archive = Path(archive) if archive is not None else root.parent / ARCHIVE
     if not archive.exists():
@@ -190,11 +198,14 @@ def agreement(root: Path, archive: Path | None = None, flips: bool = True) -> di
                 "inside_informative": fraction_inside(rows, skip_degenerate=True),
                 "same_final_runs": float(np.mean([r["same_final_runs"] for r in rows])),
             }
-        if flips:
+        if flips and out["folders"] and not out["not_compared"]:  # all of the same experiments
             here, there = claim_verdicts(root), claim_verdicts(other)
             out["verdicts"] = [
-                {"id": k, "a": v, "b": there.get(k, "–"), "flip": v != there.get(k)}
+                {"id": k, "a": v[0], "b": there[k][0], "flip": v[0] != there[k][0]}
+                | {"a_uncorrected": v[1], "b_uncorrected": there[k][1]}
+                | {"flip_uncorrected": v[1] != there[k][1]}
                 for k, v in here.items()
+                if k in there
             ]
     out["inside"] = fraction_inside(out["rows"])
     out["inside_informative"] = fraction_inside(out["rows"], skip_degenerate=True)
@@ -224,7 +235,10 @@ def markdown(t: dict | None) -> list[str]:
         "value inside the other's bootstrap 95 % interval of the median over runs "
         f"({results.N_BOOT} replicates): **{ins} of {n} checks inside ({ins / max(n, 1):.1%})**; "
         f"{ins_i} of {n_i} ({ins_i / max(n_i, 1):.1%}) leaving out the statistics "
-        "where both intervals are one point (every run at the rounding floor).",
+        "where both intervals are one point (every run at the rounding floor). For scale: "
+        f"two independent samples of one distribution put a median inside the other's "
+        f"95 % interval {INDEPENDENT:.0%} of the time (|Z| < 1.96/√2); runs on common "
+        "seeds, which the machines share, agree more.",
         "",
     ]
     lines += md_table(
@@ -254,12 +268,16 @@ def markdown(t: dict | None) -> list[str]:
         )
     if "verdicts" in t:
         flips = [v for v in t["verdicts"] if v["flip"]]
+        raw = [v for v in t["verdicts"] if v["flip_uncorrected"]]
         lines += [
             "",
-            f"Verdicts of Figs. 2-5 on both machines (without the studies): {len(flips)} of "
-            f"{len(t['verdicts'])} differ"
-            + (": " + "; ".join(f"{v['id']} {v['a']} (a) vs {v['b']} (b)" for v in flips))
-            * bool(flips)
+            f"Verdicts of Figs. 2-5 on both machines (without the studies, which one machine "
+            f"ran; Holm over those claims' tests): {len(flips)} of {len(t['verdicts'])} differ"
+            + "".join(f"; {v['id']}: {v['a']} (a) vs {v['b']} (b)" for v in flips)
+            + f". Uncorrected: {len(raw)} differ"
+            + "".join(
+                f"; {v['id']}: {v['a_uncorrected']} (a) vs {v['b_uncorrected']} (b)" for v in raw
+            )
             + ".",
         ]
     return lines

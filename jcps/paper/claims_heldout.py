@@ -22,10 +22,14 @@ import numpy as np
 
 from jcps.experiment import results
 from jcps.paper.agreement import config_differences, md_table
+from jcps.paper.claims_grid import faster_claim
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import ALPHA, fmt, hodges_lehmann, holm, per_run_auc, wilcoxon
+from jcps.paper.verdicts import apply_family
 
 ENVS = ("rastrigin", "catapult", "arm")
+FIGURES = {"rastrigin": "Fig. 2", "catapult": "Fig. 3", "arm": "Fig. 4"}
+FASTER = "aC-REPS learns faster than C-REPS (the selected configurations)"
 METHODS = ("creps", "acreps")
 PICK_HEADER = ["grid", "method", "pick (first half)", "pick (second half)"]
 PICK_HEADER += ["same / tied there", "the root's pick"]
@@ -56,6 +60,19 @@ def with_floor(exp: Experiment, floor: float) -> Experiment:
     out.manifest = {**exp.manifest, "error_floor": floor}
     out.floor = floor
     out.rows = results.summarise(out.manifest, out.runs)
+    return out
+
+
+def with_best(exp: Experiment, picks: dict[str, dict]) -> Experiment:
+    """``exp`` whose "best" row of each method is the one with ``picks[method]``'s
+    configuration (a pick made on other runs), so that the claims read it."""
+    out = copy.copy(exp)
+    out.rows = [dict(r) for r in exp.rows]
+    for method, pick in picks.items():
+        target = _same_row(out, pick)
+        for r in out.rows:
+            if r["method"] == method:
+                r["best"] = r is target
     return out
 
 
@@ -115,7 +132,10 @@ def heldout(folder: Path, reference: Experiment | None = None) -> dict:
             "reference": exp.describe(reference.best(m)) if reference is not None else None,
         }
     a, c = first.best("acreps"), first.best("creps")
+    picked = with_best(second, {"acreps": a, "creps": c})
+    fast = faster_claim(picked, FIGURES[folder.name], f"heldout_{folder.name}_fast", FASTER, False)
     return {
+        "claim": fast,
         "env": folder.name,
         "n_runs": R,
         "halves": (f"0-{R // 2 - 1}", f"{R // 2}-{R - 1}"),
@@ -144,6 +164,8 @@ def tables(root: Path, folder: Path | None = None) -> dict:
             out["not_compared"][env] = [problem]
             continue
         out["grids"].append(heldout(folder / env, ref))
+    if out["grids"]:  # the faster claims on the held-out halves: one family
+        out["family"] = apply_family([g["claim"] for g in out["grids"]])
     tests = [t for g in out["grids"] for t in g["tests"].values()]
     if tests:
         for t, p in zip(tests, holm([t["p"] for t in tests]), strict=True):
@@ -196,6 +218,26 @@ def markdown(t: dict) -> list[str]:
     lines += md_table(
         TEST_HEADER,
         [_test_cells(g, name) for g in t["grids"] for name in g["tests"]],
+    )
+    lines += [
+        "",
+        'The claim table\'s "faster" rule (`claims_grid.faster_claim`: per-run log-area, '
+        "its margin and rule) on the second half at the first half's picks, without the "
+        "selection's bootstrap (the picks are fixed here), Holm over these rows' tests:",
+        "",
+    ]
+    lines += md_table(
+        ["grid", "compared", "statistic", "test", "verdict (uncorrected)"],
+        [
+            [
+                g["env"],
+                g["claim"]["configuration"],
+                g["claim"]["statistic"],
+                g["claim"]["test"],
+                f"**{g['claim']['verdict']}** ({g['claim']['verdict_uncorrected']})",
+            ]
+            for g in t["grids"]
+        ],
     )
     for env, why in t["not_compared"].items():
         lines += ["", f"{env}: not compared ({', '.join(why)})."]

@@ -9,7 +9,10 @@ runs and the rerun (batch-shape) variance of the round robin.
   active against round robin at 1,000 episodes ("about equal early"), at the end
   ("slightly better in the long run") and over s ∈ [5, 7] ("behind the hill"): means
   ± s.e., the Hodges–Lehmann estimate of the paired differences with its 95 % CI,
-  Wilcoxon's p and the TOST equivalence p within ±``MARGIN`` of round robin's mean.
+  Wilcoxon's p and the TOST equivalence p within the claim table's margin
+  (``verdicts.margin_error``: ``MARGIN_FRACTION`` of round robin's median); and
+  ``scaled_claims``: Fig. 5's three claims by the claim table's own rules
+  (``claims_fig5.fig5_claims``) on each 3,000-run variant.
 - ``rerun_rows``: the same seeds of one configuration from batches of other shapes,
   compared run by run.
 
@@ -18,6 +21,8 @@ Plain NumPy and SciPy on the arrays; no JAX.
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +42,7 @@ from jcps.paper.stats import (
     tost_paired,
     wilcoxon,
 )
+from jcps.paper.verdicts import MARGIN_FRACTION, apply_family, margin_error
 
 REFERENCE = "catapult_active"  # the root's 100-run Fig. 5
 POWER_FOLDERS = {
@@ -46,12 +52,6 @@ POWER_FOLDERS = {
 }
 RELATIVE_EFFECTS = (0.03, 0.05, 0.10)
 POWER = 0.8
-# Equivalence margin, relative to round robin's mean of the same statistic: 3 %, the
-# size of the difference the 100-run reproduction shows (0.607 vs 0.625 at the end)
-# and the smallest effect of the power analysis. A difference inside it is smaller than
-# anything 100 runs (or the paper's figure) could show, so it is not the paper's
-# "slightly better"; "about equal" means inside it.
-MARGIN = 0.03
 EARLY = 1000  # "initially": the episode of the early test, as in Fig. 5's claim
 HILL = "[5, 7]"
 SYMBOLS = {"gamma": "γ", "epsilon": "ε"}
@@ -105,14 +105,15 @@ def power_analysis(folder: Path) -> dict:
     }
 
 
-def paired_comparison(x: np.ndarray, y: np.ndarray, margin: float = MARGIN) -> dict:
+def paired_comparison(x: np.ndarray, y: np.ndarray) -> dict:
     """Active ``x`` against round robin ``y`` (paired runs): means ± s.e., the HL
-    estimate of x − y with its 95 % CI, Wilcoxon's p, and TOST's p within ±``margin``
-    times y's mean; ``finding`` in words (``finding``)."""
+    estimate of x − y with its 95 % CI, Wilcoxon's p, and TOST's p within the claim
+    table's margin (``verdicts.margin_error`` of y's median: ``MARGIN_FRACTION`` of
+    it); ``finding`` in words (``finding``)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     d, n = x - y, x.size
     est, lo, hi = hodges_lehmann(d, 0.95)
-    p, bound = wilcoxon(x, y), margin * abs(float(y.mean()))
+    p, bound = wilcoxon(x, y), margin_error(float(np.median(y)))[0]
     tost = tost_paired(d, bound)
     se = lambda v: float(np.std(v, ddof=1) / np.sqrt(n))  # noqa: E731
     return {
@@ -189,6 +190,62 @@ def power_rows(power: Path, root: Path) -> tuple[list[dict], dict]:
     return rows, skipped
 
 
+SCALED = {"catapult_active_3000": None, "fig5_best_reward_3000": None, "fig5_gamma_3000": 10.0}
+
+
+def scaled_claims(power: Path, root: Path, skip: dict | None = None) -> list[dict]:
+    """Fig. 5's three claims by the claim table's own function and rules
+    (``claims_fig5.fig5_claims``) on each 3,000-run variant of ``SCALED`` (at its grid
+    point where a value is given: the PUBSVE width γ), their tests one family per
+    variant (Holm, ``verdicts.apply_family``: Fig. 5's three claims); ``skip``: folders
+    not compared."""
+    from jcps.paper.claims_fig5 import fig5_claims  # the claims' rules, not their data
+
+    out = []
+    with tempfile.TemporaryDirectory(prefix="jcps_power_") as tmp:
+        for name, value in SCALED.items():
+            folder = power / name
+            if (skip and name in skip) or not (folder / "manifest.json").exists():
+                continue
+            scratch = Path(tmp) / name
+            point = as_fig5_root(folder, value, scratch, root / REFERENCE / "test_contexts.npz")
+            claims = fig5_claims(scratch, None)
+            family = apply_family(claims)
+            out.append({"folder": name, "point": point, "claims": claims, "family": family})
+    return out
+
+
+def as_fig5_root(folder: Path, gamma: float | None, into: Path, contexts: Path) -> str:
+    """Write ``folder`` (its grid point γ = ``gamma``, or its only one) as a results
+    root's ``catapult_active`` under ``into``, with the catapult's test contexts
+    ``contexts`` (deterministic; the packed folders left them out); the point in words."""
+    manifest = results.read_manifest(folder / "manifest.json")
+    grid = manifest["config"]["grid"]
+    g, point = 0, ""
+    if gamma is not None:
+        g, point = grid["gamma"].index(gamma), f"γ = {gamma:g}"
+    G = max(len(v) for k, v in grid.items() if k != "update_every")
+    target = into / REFERENCE
+    target.mkdir(parents=True)
+    for f in sorted(folder.glob("*__ue*.npz")):
+        arrays = results.load_npz(f)
+        results.save_npz(
+            target / f.name,
+            **{
+                k: v[g : g + 1] if k != "episodes" and np.ndim(v) and len(v) == G else v
+                for k, v in arrays.items()
+            },
+        )
+    manifest["config"]["grid"] = {
+        k: v[g : g + 1] if k != "update_every" and len(v) == G else v for k, v in grid.items()
+    }
+    manifest.pop("files", None)
+    manifest.pop("error_floor", None)
+    results.save_json(target / "manifest.json", manifest)
+    shutil.copyfile(contexts, target / "test_contexts.npz")
+    return point
+
+
 def rerun_rows(power: Path) -> list[dict]:
     """One configuration's runs from two batches (same seeds, other batch shapes)
     compared run by run at the end: the fraction of runs whose final error differs,
@@ -262,6 +319,7 @@ def tables(root: Path, power: Path | None = None) -> dict:
                 for r, p in zip(out["rows"], adjusted, strict=True):
                     r["p_holm_table"] = float(p)
             out["rerun"] = rerun_rows(power)
+            out["scaled"] = scaled_claims(power, root, out["not_compared"])
             out["power"] = str(power)
     return out
 
@@ -289,7 +347,8 @@ def markdown(t: dict) -> list[str]:
             "",
             f"**The 3,000-run tests** (`{t['power']}`; paired runs; HL: the Hodges–Lehmann "
             "estimate of active − round robin with its 95 % CI; TOST: equivalence within "
-            f"±{MARGIN:.0%} of round robin's mean (`MARGIN`: the 100-run effect); Wilcoxon's p "
+            f"±{MARGIN_FRACTION:.0%} of round robin's median (the claim table's margin, "
+            "`verdicts.margin_error`); Wilcoxon's p "
             "with Holm's correction over the variant's three tests (Fig. 5's three claims: the "
             "family the finding reads) and over the whole table):",
             "",
@@ -298,6 +357,7 @@ def markdown(t: dict) -> list[str]:
             POWER_HEADER,
             [_power_cells(r) for r in t["rows"]],
         )
+    lines += _scaled_markdown(t.get("scaled", []))
     for name, why in t.get("not_compared", {}).items():
         lines += [
             "",
@@ -312,6 +372,31 @@ POWER_HEADER = ["variant", "statistic", "active ± s.e.", "round robin ± s.e.",
 POWER_HEADER += ["Wilcoxon p (Holm: variant; table)", "TOST p (margin)", "finding"]
 RERUN_HEADER = ["configuration", "batches", "final errors differ", "by > 1e-3", "means"]
 RERUN_HEADER += ["difference", "s.e. of a mean / of the paired difference", "inside the s.e."]
+
+
+def _scaled_markdown(scaled: list[dict]) -> list[str]:
+    if not scaled:
+        return []
+    lines = [
+        "",
+        "**Fig. 5's claims at 3,000 runs**, by the claim table's own rules "
+        "(`claims_fig5.fig5_claims`), Holm over each variant's tests:",
+        "",
+    ]
+    return lines + md_table(
+        ["variant", "claim", "statistic", "test", "verdict (uncorrected)"],
+        [
+            [
+                POWER_FOLDERS[v["folder"]] + (f" ({v['point']})" if v["point"] else ""),
+                c["id"],
+                c["statistic"],
+                c["test"],
+                f"**{c['verdict']}** ({c.get('verdict_uncorrected', c['verdict'])})",
+            ]
+            for v in scaled
+            for c in v["claims"]
+        ],
+    )
 
 
 def _power_cells(r: dict) -> list:
