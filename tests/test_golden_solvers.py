@@ -144,3 +144,12 @@ def test_the_provenance_names_code_changed_since_a_result():
     assert provenance.code_note(provenance.code_changes([{"solver_code": now}])) == (
         "solver code as recorded (digests of 1 file)"
     )
+
+
+def test_a_configuration_whose_code_cannot_be_read_records_why():
+    from types import SimpleNamespace
+
+    static = SimpleNamespace(method="no_such_method", context_selection="uniform", uses=())
+    rec = solver_code.configuration_code(static)
+    assert rec["error"].startswith("KeyError") and "digests" not in rec
+    assert solver_code.changes(rec) is None  # read as "not recorded"

@@ -185,11 +185,15 @@ def configuration_code(static) -> dict:
     from jcps import methods, selection
     from jcps.engine import schema
 
-    declared = schema._declared()
-    roots = [methods.REGISTRY[static.method][0], selection.REGISTRY[static.context_selection][0]]
-    roots += [declared[g][1].__name__ for g in sorted(static.uses) if g in declared]
-    roots += ["jcps.engine.runner"] + ["jcps.engine.upper"] * static.needs_upper
-    return {"scheme": scheme(), "digests": digests(closure(roots))}
+    try:  # a record, never a reason for a finished sweep to fail
+        declared = schema._declared()
+        roots = [methods.REGISTRY[static.method][0]]
+        roots += [selection.REGISTRY[static.context_selection][0]]
+        roots += [declared[g][1].__name__ for g in sorted(static.uses) if g in declared]
+        roots += ["jcps.engine.runner"] + ["jcps.engine.upper"] * static.needs_upper
+        return {"scheme": scheme(), "digests": digests(closure(roots))}
+    except (OSError, SyntaxError, KeyError, ValueError, ImportError) as err:
+        return {"scheme": scheme(), "error": f"{type(err).__name__}: {err}"}
 
 
 def current(name: str) -> dict | None:
