@@ -16,28 +16,25 @@ from tests import golden
 
 @pytest.mark.parametrize("case", list(golden.CASES))
 def test_solver_outputs_match_their_version_label(case):
-    module = golden.CASES[case][0]
     label = golden.version(case)
     rec = golden.load(case, label)
-    what = f"{module} version {label}" if label is not None else f"{module} (unversioned)"
     assert rec is not None, (
-        f"no golden outputs for {what}: store them with `python -m tests.golden`"
+        f"no golden outputs for {golden.CASES[case][0]} version {label}: store them with "
+        "`python -m tests.golden`"
     )
-    bad = golden.compare(golden.compute(case, rec["inputs"]), rec["outputs"], rec["float64_gap"])
-    if label is not None:
-        hint = (
-            f"{module} changed its outputs under the same version label {label}: bump its "
-            "VERSION (then `python -m tests.golden` stores the new version's outputs), or "
-            "undo the change"
-        )
-    else:
-        hint = (
-            f"{module} changed its outputs and has no version label, so results before "
-            "and after share their configuration hashes: give it a VERSION (declared "
-            f"through its PARAMS), or for an intended change `python -m tests.golden "
-            f"--overwrite {case}`"
-        )
-    assert not bad, hint + ":\n  " + "\n  ".join(bad)
+    problem = golden.check(case, golden.compute(case, rec["inputs"]), rec, label)
+    assert problem is None, problem
+
+
+def test_changed_outputs_say_bump_the_version():
+    rec = golden.load("svr", golden.version("svr"))
+    assert golden.check("svr", rec["outputs"], rec, 2) is None
+    moved = dict(rec["outputs"], b=rec["outputs"]["b"] * 1.05)
+    problem = golden.check("svr", moved, rec, 2)
+    assert "under the same version label 2: bump its VERSION" in problem and "\n  b: " in problem
+    rec = golden.load("ducb", None)
+    arms = dict(rec["outputs"], arms=rec["outputs"]["arms"][::-1].copy())
+    assert "has no version label" in golden.check("ducb", arms, rec, None)
 
 
 def test_every_versioned_solver_has_golden_outputs():

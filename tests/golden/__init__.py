@@ -295,3 +295,26 @@ def compare(outputs: dict, golden: dict, gaps: dict) -> list[str]:
             if not err <= rtol * scale:  # NaN fails too
                 bad.append(f"{name}: max |Δ| = {err:.3g} > {rtol:.2g} × {scale:.3g}")
     return bad
+
+
+def check(case: str, outputs: dict, rec: dict, label: int | None) -> str | None:
+    """None where ``outputs`` match the golden record ``rec`` of ``case`` at version
+    ``label``; else what to do about it (bump the version) and what differs."""
+    bad = compare(outputs, rec["outputs"], rec["float64_gap"])
+    if not bad:
+        return None
+    module = CASES[case][0]
+    if label is not None:
+        hint = (
+            f"{module} changed its outputs under the same version label {label}: bump its "
+            "VERSION (then `python -m tests.golden` stores the new version's outputs), or "
+            "undo the change"
+        )
+    else:
+        hint = (
+            f"{module} changed its outputs and has no version label, so results before "
+            "and after share their configuration hashes: give it a VERSION (declared "
+            f"through its PARAMS), or for an intended change `python -m tests.golden "
+            f"--overwrite {case}`"
+        )
+    return hint + ":\n  " + "\n  ".join(bad)
