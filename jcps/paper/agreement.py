@@ -27,7 +27,7 @@ import numpy as np
 import scipy.stats
 
 from jcps.experiment import results
-from jcps.paper.results_folder import Experiment
+from jcps.paper.results_folder import Experiment, folder_provenance
 from jcps.paper.stats import fmt, run_log_auc
 
 # The H100's rerun of the paper profile, relative to the results root's parent.
@@ -176,7 +176,7 @@ def agreement(root: Path, archive: Path | None = None, flips: bool = True) -> di
     archive = Path(archive) if archive is not None else root.parent / ARCHIVE
     if not archive.exists():
         return None
-    out = {"archive": str(archive), "folders": {}, "not_compared": {}, "rows": []}
+    out = {"archive": str(archive), "folders": {}, "not_compared": {}, "rows": [], "sources": {}}
     with tempfile.TemporaryDirectory(prefix="jcps_agreement_") as tmp:
         other = Path(tmp)
         names = unpack_archive(archive, other, root)
@@ -184,6 +184,7 @@ def agreement(root: Path, archive: Path | None = None, flips: bool = True) -> di
             if not (root / name / "manifest.json").exists():
                 continue
             a, b = Experiment(root / name), Experiment(other / name)
+            out["sources"][f"{archive.name}: {name}"] = source_line(other / name)
             if diff := config_differences(a.cfg, b.cfg):
                 out["not_compared"][name] = diff
                 continue
@@ -256,6 +257,7 @@ def markdown(t: dict | None) -> list[str]:
     )
     for name, why in t["not_compared"].items():
         lines += ["", f"{name}: not compared ({', '.join(why)})."]
+    lines += sources_markdown(t.get("sources", {}))
     outside = [r for r in t["rows"] if not (r["a_in_b"] and r["b_in_a"])]
     if outside:
         lines += ["", "Statistics outside the other machine's interval:", ""]
@@ -285,6 +287,19 @@ def markdown(t: dict | None) -> list[str]:
 
 def _ci(v) -> str:
     return f"{fmt(v[0])} [{fmt(v[1])}, {fmt(v[2])}]"
+
+
+def source_line(folder: Path) -> str:
+    """Where a results folder's arrays come from, as the report's provenance table says
+    it (``results.provenance_line`` of ``folder_provenance``)."""
+    return results.provenance_line(folder_provenance(*results.load_runs(folder)))
+
+
+def sources_markdown(sources: dict[str, str]) -> list[str]:
+    """The provenance rows of a section's folders (nothing without any)."""
+    if not sources:
+        return []
+    return ["", *md_table(["results", "where they come from"], list(map(list, sources.items())))]
 
 
 def md_table(header: list[str], rows: list[list]) -> list[str]:

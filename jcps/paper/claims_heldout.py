@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from jcps.experiment import results
-from jcps.paper.agreement import config_differences, md_table
+from jcps.paper.agreement import config_differences, md_table, source_line, sources_markdown
 from jcps.paper.claims_grid import faster_claim
 from jcps.paper.results_folder import Experiment
 from jcps.paper.stats import ALPHA, fmt, hodges_lehmann, holm, per_run_auc, wilcoxon
@@ -151,7 +151,7 @@ def tables(root: Path, folder: Path | None = None) -> dict:
     the held-out tests of all of them."""
     root = Path(root)
     folder = Path(folder) if folder is not None else root.parent / "heldout"
-    out = {"grids": [], "not_compared": {}, "folder": str(folder)}
+    out = {"grids": [], "not_compared": {}, "folder": str(folder), "sources": {}}
     for env in ENVS:
         if not (folder / env / "manifest.json").exists():
             continue
@@ -164,6 +164,7 @@ def tables(root: Path, folder: Path | None = None) -> dict:
             out["not_compared"][env] = [problem]
             continue
         out["grids"].append(heldout(folder / env, ref))
+        out["sources"][f"{folder.name}/{env}"] = source_line(folder / env)
     if out["grids"]:  # the faster claims on the held-out halves: one family
         out["family"] = apply_family([g["claim"] for g in out["grids"]])
     tests = [t for g in out["grids"] for t in g["tests"].values()]
@@ -197,8 +198,9 @@ def markdown(t: dict) -> list[str]:
         "or tied with it?) and the two picks are tested against each other (paired "
         "Wilcoxon, Holm over the table's held-out tests; HL: aC-REPS − C-REPS with its "
         "95 % CI; negative: aC-REPS lower). The root's pick (its own runs) for reference.",
-        "",
     ]
+    lines += sources_markdown(t.get("sources", {}))
+    lines += [""]
     lines += md_table(
         PICK_HEADER,
         [

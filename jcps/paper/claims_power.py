@@ -29,7 +29,7 @@ import numpy as np
 import scipy.stats
 
 from jcps.experiment import results
-from jcps.paper.agreement import config_differences, md_table
+from jcps.paper.agreement import config_differences, md_table, source_line, sources_markdown
 from jcps.paper.claims_fig5 import SELECTIONS
 from jcps.paper.stats import (
     ALPHA,
@@ -321,6 +321,11 @@ def tables(root: Path, power: Path | None = None) -> dict:
             out["rerun"] = rerun_rows(power)
             out["scaled"] = scaled_claims(power, root, out["not_compared"])
             out["power"] = str(power)
+            out["sources"] = {
+                f"{power.name}/{name}": source_line(power / name)
+                for name in POWER_FOLDERS
+                if (power / name / "manifest.json").exists()
+            }
     return out
 
 
@@ -351,8 +356,9 @@ def markdown(t: dict) -> list[str]:
             "`verdicts.margin_error`); Wilcoxon's p "
             "with Holm's correction over the variant's three tests (Fig. 5's three claims: the "
             "family the finding reads) and over the whole table):",
-            "",
         ]
+        lines += sources_markdown(t.get("sources", {}))
+        lines += [""]
         lines += md_table(
             POWER_HEADER,
             [_power_cells(r) for r in t["rows"]],
