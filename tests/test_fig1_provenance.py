@@ -65,11 +65,11 @@ def test_the_toys_manifest_records_code_machine_and_solvers(tmp_path):
     assert m["device"]["cpu"] == provenance.host_cpu() and m["git"]["commit"]
     (tmp_path / "pubsve_toy").mkdir()
     _toy(tmp_path / "pubsve_toy", gap=0.0)
-    results.save_json(tmp_path / "pubsve_toy" / "manifest.json", m)
+    results.save_json(tmp_path / "pubsve_toy" / illustrations.TOY_MANIFEST, m)
     line = results.provenance_line(claims_fig1.fig1_sources(tmp_path)["pubsve_toy"])
     assert line.startswith("Fig. 1: a toy, float32; cpu (")
     assert "solvers pubsve 2, svr 2; solver code as recorded (digests of 1 file); commit " in line
     m["solver_code"]["digests"]["jcps.core.svr"]["sha256"] = "0" * 16
-    results.save_json(tmp_path / "pubsve_toy" / "manifest.json", m)
+    results.save_json(tmp_path / "pubsve_toy" / illustrations.TOY_MANIFEST, m)
     line = results.provenance_line(claims_fig1.fig1_sources(tmp_path)["pubsve_toy"])
     assert "solver code changed since: core.svr (same version label 2) (1 of 1 file)" in line

@@ -153,6 +153,12 @@ def host_cpu() -> str:
     return ", ".join(p for p in parts if p)
 
 
+# The file name of ``computed_manifest``'s record: not "manifest.json", which the tools
+# that read every results folder below a root (jcps report's summary, jcps plot) take
+# for a sweep's.
+COMPUTED_MANIFEST = "provenance.json"
+
+
 def computed_manifest(config: dict, solvers: list[str], device: dict) -> dict:
     """The manifest of a result computed outside a sweep (Fig. 1's illustration): the
     same record of code, packages, host and solver code as a sweep's.

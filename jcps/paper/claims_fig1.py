@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jcps.experiment import results
-from jcps.experiment.provenance import computed_provenance
+from jcps.experiment.provenance import COMPUTED_MANIFEST, computed_provenance
 from jcps.paper.verdicts import claim, not_tested, verdict_upper_bound
 
 FOLDER = "pubsve_toy"
@@ -58,5 +58,5 @@ def fig1_sources(root: Path) -> dict[str, dict]:
     folder = Path(root) / FOLDER
     if not (folder / "iterations.npz").exists():
         return {}
-    path = folder / "manifest.json"
+    path = folder / COMPUTED_MANIFEST
     return {FOLDER: computed_provenance(results.load_json(path) if path.exists() else None)}

@@ -96,11 +96,12 @@ def pubsve_iterations(
 
 # What Fig. 1's toy calls, whose versions and code digests its manifest records.
 TOY_SOLVERS = ["jcps.core.pubsve", "jcps.core.svr"]
+TOY_MANIFEST = provenance.COMPUTED_MANIFEST
 
 
 def write(folder, **kwargs) -> None:
     """Compute the illustration and store it as ``folder/iterations.npz`` with its
-    ``manifest.json`` (code, packages, machine, solver versions and code digests:
+    manifest ``TOY_MANIFEST`` (code, packages, machine, solver versions and code digests:
     ``jcps.experiment.provenance.computed_manifest``, as a sweep records them)."""
     import inspect
 
@@ -124,7 +125,7 @@ def write(folder, **kwargs) -> None:
         config, TOY_SOLVERS, {"platform": device.platform, "kind": device.device_kind}
     )
     results.save_npz(Path(folder) / "iterations.npz", **data)
-    results.save_json(Path(folder) / "manifest.json", manifest)  # after the data it describes
+    results.save_json(Path(folder) / TOY_MANIFEST, manifest)  # after the data it describes
 
 
 def write_on_cpu(folder) -> None:
@@ -217,4 +218,4 @@ if __name__ == "__main__":  # python -m jcps.paper.illustrations FOLDER: Fig. 1'
     if len(sys.argv) != 2:
         sys.exit("usage: python -m jcps.paper.illustrations FOLDER (e.g. results/paper/pubsve_toy)")
     write_on_cpu(sys.argv[1])
-    print(f"{sys.argv[1]}: iterations.npz, manifest.json")
+    print(f"{sys.argv[1]}: iterations.npz, {TOY_MANIFEST}")
