@@ -127,6 +127,8 @@ def _effects(x, y, xa, xb, ep, catapult: bool) -> dict:
     """``paired_effect`` of the final errors (primary) and of the last 2,000 episodes'
     means (sensitivity), each with its margin and the margin's why: on the catapult
     ``margin_error`` of the reference, on the Rastrigin ``margin_optimum``."""
+    if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(xb))):
+        return {}  # non-finite errors: the claim is not tested (``input_problem``)
     wa, wb = window_mean(xa, ep), window_mean(xb, ep)
     out = {}
     for name, (u, v), what in (
@@ -143,14 +145,16 @@ def _effects(x, y, xa, xb, ep, catapult: bool) -> dict:
 
 
 def _correct(tests: list[dict]) -> None:
-    """Holm and BH over the table's final and last-2,000 p-values (its own family)."""
-    p = [t[k] for t in tests for k in ("final_p", "last_2000_p")]
-    if not p:
-        return
-    h, b = iter(holm(p)), iter(benjamini_hochberg(p))
+    """Holm and BH over the table's final and last-2,000 p-values (its own family;
+    a non-finite p, of non-finite errors, is left out and gets NaN)."""
+    keys = [(t, k) for t in tests for k in ("final_p", "last_2000_p") if np.isfinite(t[k])]
     for t in tests:
-        for k in ("final_p", "last_2000_p"):
-            t[k.replace("_p", "_p_holm")], t[k.replace("_p", "_p_bh")] = next(h), next(b)
+        t["final_p_holm"] = t["final_p_bh"] = t["last_2000_p_holm"] = t["last_2000_p_bh"] = np.nan
+    if not keys:
+        return
+    p = [t[k] for t, k in keys]
+    for (t, k), h, b in zip(keys, holm(p), benjamini_hochberg(p), strict=True):
+        t[k.replace("_p", "_p_holm")], t[k.replace("_p", "_p_bh")] = float(h), float(b)
 
 
 def _verdict_gain(p: float, diff: float, p_small: float) -> str:
@@ -267,11 +271,12 @@ def markdown(t: dict) -> list[str]:
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for x in comp["tests"]:
-            e = x["effects"]["final"]
+            e = x["effects"].get("final")
+            hl = f"{e['estimate']:.3g} [{fmt(e['ci_low'])}, {fmt(e['ci_high'])}]" if e else "–"
             lines.append(
                 f"| {x['method']} | {x['challenger']} vs {x['reference']} | "
-                f"{x['final_diff_median']:.3g} | {e['estimate']:.3g} [{fmt(e['ci_low'])}, "
-                f"{fmt(e['ci_high'])}] | {x['final_p']:.2g} | {x['final_p_holm']:.2g} | "
+                f"{x['final_diff_median']:.3g} | {hl} | {x['final_p']:.2g} | "
+                f"{x['final_p_holm']:.2g} | "
                 f"{x['final_p_bh']:.2g} | {x['last_2000_diff_median']:.3g} | "
                 f"{x['last_2000_p']:.2g} | {x['last_2000_p_holm']:.2g} | "
                 f"{x['last_2000_p_bh']:.2g} |"
