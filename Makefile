@@ -9,7 +9,7 @@ EXP ?= experiments/rastrigin.toml
 RESULTS ?= build/$(PROFILE)
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.jax_cache
 
-.PHONY: setup test bench sweep reproduce-figures figures clean
+.PHONY: setup test test-slow test-all bench sweep reproduce-figures figures clean
 
 setup: $(STAMP)
 
@@ -19,8 +19,19 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	touch $(STAMP)
 
+# make test: lint and every test but the slow tier (pytest -m slow: learning runs,
+# process boundaries, oracle recomputations); make test-slow: that tier; make test-all:
+# both in one pytest run. CI (.ci/run) runs make test and make test-slow.
+PYTEST := JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
 test: $(STAMP)
-	$(BIN)/ruff format --check . && $(BIN)/ruff check . && JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q
+	$(BIN)/ruff format --check . && $(BIN)/ruff check . && $(PYTEST) -m "not slow"
+
+test-slow: $(STAMP)
+	$(PYTEST) -m slow
+
+test-all: $(STAMP)
+	$(BIN)/ruff format --check . && $(BIN)/ruff check . && $(PYTEST)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run

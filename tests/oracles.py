@@ -10,6 +10,8 @@ is built from the same pieces.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from scipy.optimize import minimize
 from scipy.special import logsumexp
@@ -237,3 +239,116 @@ def continuous_ucb(candidates, mem_s, mem_rho, mem_w, width, B, xi):
         N = K / mass
         out.append(np.inf if N <= 1e-30 else S / K + 2 * B * np.sqrt(xi * np.log(n) / N))
     return np.array(out)
+
+
+# Stored oracles ---------------------------------------------------------------------
+# An oracle on fixed data is computed once, stored with its inputs in
+# tests/oracle_data/NAME.npz ("in/…" and "out/…" arrays) and read by the tests;
+# `python -m tests.oracles --regenerate [NAME …]` recomputes and rewrites them, and
+# tests/test_oracles.py (slow tier) checks that a recomputation gives the stored values.
+
+ORACLE_DATA = Path(__file__).with_name("oracle_data")
+TEST_DATA = Path(__file__).with_name("data")
+
+# test_creps.test_dual_matches_lbfgsb's cases: (scale, n, F, ε)
+CREPS_DUAL_CASES = [
+    (scale, n, F, epsilon)
+    for epsilon in (0.1, 1.0)
+    for n, F in ((20, 1), (200, 3), (200, 11), (500, 6))
+    for scale in (1e-3, 1.0, 1e4)
+]
+
+
+def creps_problem(seed, n, F, scale):
+    """Rewards linear in uniform features plus noise, times ``scale``; φ = [1, u]."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(size=(n, F - 1))
+    phi = np.concatenate([np.ones((n, 1)), u], axis=1)
+    R = scale * (rng.normal(size=n) + 2.0 * u.sum(1) + 3.0)
+    return R, phi
+
+
+def case_key(scale, n, F, epsilon):
+    return f"scale{scale:g}_n{n}_F{F}_eps{epsilon:g}"
+
+
+def _creps_dual_cases():
+    inputs, outputs = {}, {}
+    for scale, n, F, epsilon in CREPS_DUAL_CASES:
+        key = case_key(scale, n, F, epsilon)
+        R, phi = creps_problem(n * F, n, F, scale)
+        inputs |= {f"{key}/R": R, f"{key}/phi": phi, f"{key}/epsilon": np.float64(epsilon)}
+        eta, _, d, g = solve_creps_dual(R, phi, epsilon)
+        outputs |= {f"{key}/eta": np.float64(eta), f"{key}/d": d, f"{key}/g": np.float64(g)}
+    return inputs, outputs
+
+
+def _creps_dual_stalls():
+    """L-BFGS-B's dual value on tests/data/creps_dual_stalls.npz (float32 inputs, solved
+    in float64, ε = 2): test_creps.test_updates_where_the_weights_collapse_…"""
+    data = np.load(TEST_DATA / "creps_dual_stalls.npz")
+    inputs = {"R": data["R"], "phi": data["phi"], "epsilon": np.float64(2.0)}
+    g = [
+        solve_creps_dual(R.astype(float), phi.astype(float), 2.0)[3]
+        for R, phi in zip(data["R"], data["phi"], strict=True)
+    ]
+    return inputs, {"g": np.array(g)}
+
+
+# name: (computation, rtol, atol of a recomputation against the stored outputs). L-BFGS-B
+# is deterministic on one machine; another BLAS may round its line searches otherwise,
+# so the recomputation must agree to far tighter than the tests' own tolerances
+# (test_creps: weights 1e-6 at scale 1 and 1e-3 otherwise, dual values 1e-9 relative).
+ORACLES = {
+    "creps_dual_cases": (_creps_dual_cases, 1e-8, 1e-10),
+    "creps_dual_stalls": (_creps_dual_stalls, 1e-10, 1e-12),
+}
+
+
+def compute_oracle(name):
+    """(inputs, outputs) of one oracle, computed now."""
+    if name not in ORACLES:
+        raise ValueError(f"unknown oracle {name!r}; known: {sorted(ORACLES)}")
+    return ORACLES[name][0]()
+
+
+def stored_oracle(name):
+    """(inputs, outputs) of one oracle as stored in tests/oracle_data/NAME.npz."""
+    path = ORACLE_DATA / f"{name}.npz"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: run python -m tests.oracles --regenerate")
+    with np.load(path) as data:
+        split = {"in": {}, "out": {}}
+        for key in data.files:
+            side, rest = key.split("/", 1)
+            split[side][rest] = data[key]
+    return split["in"], split["out"]
+
+
+def write_oracle(name):
+    """Compute one oracle and store it with its inputs; returns the file's path."""
+    inputs, outputs = compute_oracle(name)
+    ORACLE_DATA.mkdir(exist_ok=True)
+    path = ORACLE_DATA / f"{name}.npz"
+    arrays = {f"in/{k}": v for k, v in inputs.items()} | {f"out/{k}": v for k, v in outputs.items()}
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def main(argv=None):
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m tests.oracles", description=__doc__)
+    parser.add_argument("--regenerate", nargs="*", metavar="NAME", help="all when no name")
+    args = parser.parse_args(argv)
+    if args.regenerate is None:
+        for name in sorted(ORACLES):
+            print(name, ORACLE_DATA / f"{name}.npz")
+        return 0
+    for name in args.regenerate or sorted(ORACLES):
+        print(f"wrote {write_oracle(name)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -8,24 +8,27 @@ import pytest
 
 from jcps.core import reps_dual as creps
 
-
-def problem(seed, n, F, scale):
-    rng = np.random.default_rng(seed)
-    u = rng.uniform(size=(n, F - 1))
-    phi = np.concatenate([np.ones((n, 1)), u], axis=1)
-    R = scale * (rng.normal(size=n) + 2.0 * u.sum(1) + 3.0)
-    return R, phi
-
-
+problem = reference.creps_problem
 solve = jax.jit(creps.solve_dual, static_argnames="n_iter")
 
 
-@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
-@pytest.mark.parametrize(("n", "F"), [(20, 1), (200, 3), (200, 11), (500, 6)])
-@pytest.mark.parametrize("epsilon", [0.1, 1.0])
-def test_dual_matches_lbfgsb(scale, n, F, epsilon):
+@pytest.fixture(scope="module")
+def dual_oracle():
+    """L-BFGS-B at ftol 1e-15 on the cases below, stored (tests/oracle_data, recomputed
+    and compared by tests/test_oracles.py)."""
+    return reference.stored_oracle("creps_dual_cases")
+
+
+@pytest.mark.parametrize(("scale", "n", "F", "epsilon"), reference.CREPS_DUAL_CASES)
+def test_dual_matches_lbfgsb(scale, n, F, epsilon, dual_oracle):
     R, phi = problem(n * F, n, F, scale)
-    eta_ref, _, d_ref, g_ref = reference.solve_creps_dual(R, phi, epsilon)
+    inputs, outputs = dual_oracle
+    key = reference.case_key(scale, n, F, epsilon)
+    # The stored oracle is of these very inputs.
+    np.testing.assert_array_equal(inputs[f"{key}/R"], R)
+    np.testing.assert_array_equal(inputs[f"{key}/phi"], phi)
+    assert float(inputs[f"{key}/epsilon"]) == epsilon
+    eta_ref, d_ref, g_ref = (outputs[f"{key}/{k}"] for k in ("eta", "d", "g"))
     sol, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(n, bool), epsilon)
     # jcps works in standardised units, where it converges to ~1e-12; L-BFGS-B in
     # raw units stops earlier at extreme scales, so jcps may only be *lower*.
@@ -105,11 +108,11 @@ def test_updates_where_the_weights_collapse_reach_the_optimum():
     from pathlib import Path
 
     data = np.load(Path(__file__).parent / "data" / "creps_dual_stalls.npz")
-    for R, phi in zip(data["R"], data["phi"], strict=True):
-        _, info = jax.jit(creps.solve_dual)(
-            jnp.asarray(R), jnp.asarray(phi), jnp.ones(len(R), bool), 2.0
-        )
-        _, _, _, g_ref = reference.solve_creps_dual(R.astype(float), phi.astype(float), 2.0)
+    inputs, outputs = reference.stored_oracle("creps_dual_stalls")  # L-BFGS-B, stored
+    np.testing.assert_array_equal(inputs["R"], data["R"])
+    np.testing.assert_array_equal(inputs["phi"], data["phi"])
+    for R, phi, g_ref in zip(data["R"], data["phi"], outputs["g"], strict=True):
+        _, info = solve(jnp.asarray(R), jnp.asarray(phi), jnp.ones(len(R), bool), 2.0)
         assert abs(float(info.kl) - 2.0) < 0.05, float(info.kl)
         assert float(info.dual_value) - g_ref < 1e-3 * (1.0 + abs(g_ref))
 

@@ -17,7 +17,8 @@ from jcps.core.kernels import rbf
     [
         (200, 1, 3.0, 0),
         (1000, 2, 10.0, 0),
-        (5000, 1, 3.3, 0),
+        # 2000 FISTA steps on the exact 5000 x 5000 kernel: a minute on two cores
+        pytest.param(5000, 1, 3.3, 0, marks=pytest.mark.slow),
         (5000, 1, 3.3, 64),
         (5000, 2, 5.0, 100),
     ],
@@ -119,9 +120,10 @@ def test_reservoir_fills_then_samples_uniformly():
     index, changed = acreps.reservoir(jax.random.key(0), index, jnp.int32(0), 6)
     assert np.asarray(index).tolist()[:6] == list(range(6)) and int(changed.sum()) == 6
     hits = np.zeros(1000)
+    reservoir = jax.jit(acreps.reservoir, static_argnums=3)  # one compilation, 200 draws
     for i in range(200):
         idx = jnp.arange(10, dtype=jnp.int32)
-        idx, _ = acreps.reservoir(jax.random.key(i), idx, jnp.int32(10), 990)
+        idx, _ = reservoir(jax.random.key(i), idx, jnp.int32(10), 990)
         hits[np.asarray(idx)] += 1
     # Each of the 1,000 rows is kept with probability 10/1000 (roughly uniform).
     assert hits[:500].sum() == pytest.approx(hits[500:].sum(), rel=0.25)
