@@ -225,6 +225,30 @@ def test_heldout_tests_against_the_raw_arrays():
     assert t["p"] == pytest.approx(scipy.stats.wilcoxon(curves[0], curves[1]).pvalue, rel=1e-9)
 
 
+def test_heldout_error_at_chosen_at_reads_each_curve_at_its_own_evaluation():
+    # the arm's picks update every 100 and 200: 7,500 is evaluation 75 of one and 37 of
+    # the other (the last at or before it: 7,400)
+    ref = Experiment(PAPER / "arm")
+    h = claims_heldout.heldout(HELDOUT / "arm", ref)
+    first = claims_heldout.subset(
+        claims_heldout.with_floor(Experiment(HELDOUT / "arm"), ref.floor), np.arange(50)
+    )
+    values = []
+    for m in ("acreps", "creps"):
+        pick = first.best(m)
+        raw = _npz(HELDOUT / f"arm/{m}__ue{pick['update_every']}.npz")
+        g = int(np.flatnonzero(raw["epsilon"] == pick["epsilon"])[0])
+        i = int(np.flatnonzero(raw["episodes"] <= 7500)[-1])
+        values.append(
+            (np.maximum(raw["test_error"][g, 50:, i], ref.floor), int(raw["episodes"][i]))
+        )
+    (x, ex), (y, ey) = values
+    name = f"error at {ex:,}" + (f" / {ey:,}" if ex != ey else "")
+    t = h["tests"][name]
+    assert t["medians"] == pytest.approx((np.median(x), np.median(y)))
+    assert t["hl"][0] == pytest.approx(_walsh_median(x.astype(np.float64) - y), abs=1e-9)
+
+
 def test_heldout_tables_gate_on_the_experiment(tmp_path):
     shutil.copytree(HELDOUT / "arm", tmp_path / "heldout/arm")
     m = json.loads((tmp_path / "heldout/arm/manifest.json").read_text())

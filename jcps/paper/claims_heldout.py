@@ -97,15 +97,15 @@ def paired_test(x: np.ndarray, y: np.ndarray) -> dict:
 
 def _tests(exp: Experiment, a: dict, c: dict) -> dict[str, dict]:
     """The three tests of aC-REPS's row ``a`` against C-REPS's ``c`` on ``exp``'s runs."""
-    ea, ep = exp.curve(a)
-    ec, _ = exp.curve(c)
-    i = results.chosen_index(ep, exp.cfg["chosen_at"])
+    (ea, ep), (ec, ep_c) = exp.curve(a), exp.curve(c)  # each its own evaluation episodes
+    i, i_c = (results.chosen_index(e, exp.cfg["chosen_at"]) for e in (ep, ep_c))
+    at = f"{int(ep[i]):,}" + (f" / {int(ep_c[i_c]):,}" if ep[i] != ep_c[i_c] else "")
     f = exp.floor
     return {
         f"log-area up to {exp.cfg['chosen_at']:,}": paired_test(
             per_run_auc(exp, a), per_run_auc(exp, c)
         ),
-        f"error at {int(ep[i]):,}": paired_test(np.maximum(ea[:, i], f), np.maximum(ec[:, i], f)),
+        f"error at {at}": paired_test(np.maximum(ea[:, i], f), np.maximum(ec[:, i_c], f)),
         f"final error ({int(ep[-1]):,})": paired_test(
             np.maximum(ea[:, -1], f), np.maximum(ec[:, -1], f)
         ),
