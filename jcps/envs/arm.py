@@ -153,8 +153,13 @@ def _rollout_mjx(w_flat, n_control_steps: int):
     return jnp.concatenate([targets[:1], qpos]), pos, vel
 
 
+@jax.jit
 def release_state(w_flat):
-    """Ball position and velocity at the release (MJX), for weights (60,)."""
+    """Ball position and velocity at the release (MJX), for weights (60,).
+
+    Jitted on its own: JAX traces it once per dtype and reuses the trace in every
+    program that calls it (the six configurations of a sweep, both methods), instead
+    of tracing MJX's step again in each; XLA inlines it, so the arrays are the same."""
     _, pos, vel = _rollout(w_flat, RELEASE_STEP)
     return pos, vel
 
