@@ -189,3 +189,11 @@ def test_paired_effect_collects_the_pieces():
     assert stats.paired_effect(x, y, "final", "m", margin=0.01)["p_small_gain"] > 0.5
     with pytest.raises(ValueError, match="equal 1-d"):
         stats.paired_effect(x, y[:3], "final", "m")
+
+
+def test_corrected_leaves_non_finite_p_out_of_the_family():
+    h, b = stats.corrected([0.01, np.nan, 0.04])
+    np.testing.assert_allclose(h[[0, 2]], stats.holm([0.01, 0.04]))
+    np.testing.assert_allclose(b[[0, 2]], stats.benjamini_hochberg([0.01, 0.04]))
+    assert np.isnan(h[1]) and np.isnan(b[1])
+    assert stats.corrected([])[0].size == 0

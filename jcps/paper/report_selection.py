@@ -18,10 +18,9 @@ from jcps.paper.results_folder import input_problem
 from jcps.paper.stats import (
     ALPHA,
     REGIONS,
-    benjamini_hochberg,
+    corrected,
     fmt,
     fmt_p,
-    holm,
     paired_effect,
     region_errors,
     wilcoxon,
@@ -146,14 +145,9 @@ def _effects(x, y, xa, xb, ep, catapult: bool) -> dict:
 
 def _correct(tests: list[dict]) -> None:
     """Holm and BH over the table's final and last-2,000 p-values (its own family;
-    a non-finite p, of non-finite errors, is left out and gets NaN)."""
-    keys = [(t, k) for t in tests for k in ("final_p", "last_2000_p") if np.isfinite(t[k])]
-    for t in tests:
-        t["final_p_holm"] = t["final_p_bh"] = t["last_2000_p_holm"] = t["last_2000_p_bh"] = np.nan
-    if not keys:
-        return
-    p = [t[k] for t, k in keys]
-    for (t, k), h, b in zip(keys, holm(p), benjamini_hochberg(p), strict=True):
+    ``stats.corrected``)."""
+    keys = [(t, k) for t in tests for k in ("final_p", "last_2000_p")]
+    for (t, k), h, b in zip(keys, *corrected([t[k] for t, k in keys]), strict=True):
         t[k.replace("_p", "_p_holm")], t[k.replace("_p", "_p_bh")] = float(h), float(b)
 
 

@@ -109,13 +109,23 @@ def wilcoxon_tables(
     return tables
 
 
+def corrected(p) -> tuple[np.ndarray, np.ndarray]:
+    """Holm and BH of a table's p-values over its finite ones (a non-finite p, of
+    non-finite errors, stays out of the family and gets NaN)."""
+    p = np.asarray(p, float)
+    h, b = np.full(p.shape, np.nan), np.full(p.shape, np.nan)
+    ok = np.isfinite(p)
+    if ok.any():
+        h[ok], b[ok] = holm(p[ok]), benjamini_hochberg(p[ok])
+    return h, b
+
+
 def correct_table(table: list[dict]) -> None:
     """Holm and BH over one table's cells (its own family): each row's ``p_holm``,
     ``p_bh`` and ``result_holm`` (its mark after Holm: "o" where no longer < 0.05)."""
     if not table:
         return
-    p = [r["p_value"] for r in table]
-    for r, h, b in zip(table, holm(p), benjamini_hochberg(p), strict=True):
+    for r, h, b in zip(table, *corrected([r["p_value"] for r in table]), strict=True):
         r["p_holm"], r["p_bh"] = float(h), float(b)
         r["result_holm"] = r["result"] if h < ALPHA else "o"
 

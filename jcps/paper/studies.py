@@ -11,7 +11,7 @@ import numpy as np
 from jcps.experiment import results
 from jcps.paper.claims_fig5 import active_comparison
 from jcps.paper.results_folder import Experiment
-from jcps.paper.stats import benjamini_hochberg, holm, marks, wilcoxon_tables
+from jcps.paper.stats import corrected, marks, wilcoxon_tables
 
 FIG5_STUDIES = {
     "catapult_active": "the paper's protocol (monotonic progress over V̂)",
@@ -62,10 +62,7 @@ EFFECT_KEYS = ("estimate", "ci_low", "ci_high")
 def correct_rows(rows: list[dict], keys: tuple[str, ...]) -> None:
     """Holm and BH over the ``keys`` p-values of all ``rows`` (the table's family):
     ``<key>_holm`` and ``<key>_bh`` beside each."""
-    p = [r[k] for r in rows for k in keys]
-    if not p:
-        return
-    h, b = iter(holm(p)), iter(benjamini_hochberg(p))
+    h, b = (iter(x) for x in corrected([r[k] for r in rows for k in keys]))
     for r in rows:
         for k in keys:
             r[f"{k}_holm"], r[f"{k}_bh"] = float(next(h)), float(next(b))
