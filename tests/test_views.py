@@ -124,6 +124,7 @@ def test_plot_errors_name_the_folder_and_the_metrics(folder, partial, tmp_path, 
     assert err.startswith("error: no metric 'klx'") and "kl, " in err and "test_error" in err
     for f in partial.glob("*__ue*.npz"):  # a sweep before its first file: nothing to draw
         f.unlink()
+    (partial / "live.jsonl").unlink(missing_ok=True)  # ... nor a live stream to draw from
     assert plot.main([str(partial)]) == 2
     assert "no configuration file written yet" in capsys.readouterr().err
 

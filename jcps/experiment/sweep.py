@@ -339,6 +339,19 @@ def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int, stream) -> Call
     return compile_config
 
 
+def _warn_cpu_devices(platform: str, n_local: int) -> None:
+    if platform == "cpu" and n_local > 1:
+        import jaxlib
+
+        warnings.warn(
+            f"{n_local} CPU devices in this process (--xla_force_host_platform_device_count?): "
+            "with jaxlib 0.10.2 the runs' bench-sized programs were seen to hang when they "
+            "ran on two CPU devices at once (docs/decisions.md, 'Speed'; other versions "
+            f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
+            stacklevel=3,
+        )
+
+
 def start_experiment(
     exp: config.Experiment,
     out: str | Path,
@@ -374,16 +387,7 @@ def start_experiment(
     devices = jax.devices()
     n_dev = len(devices)
     n_local = len(jax.local_devices())  # one CPU device per process (distributed) is fine
-    if devices[0].platform == "cpu" and n_local > 1:
-        import jaxlib
-
-        warnings.warn(
-            f"{n_local} CPU devices in this process (--xla_force_host_platform_device_count?): "
-            "with jaxlib 0.10.2 the runs' bench-sized programs were seen to hang when they "
-            "ran on two CPU devices at once (docs/decisions.md, 'Speed'; other versions "
-            f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
-            stacklevel=2,
-        )
+    _warn_cpu_devices(devices[0].platform, n_local)
     # The planned memory against the device's own (a GPU's; a CPU's runs share the
     # host's memory: all of a call's runs count there), before anything is allocated.
     limit = device_memory_limit(devices[0])
@@ -410,20 +414,8 @@ def start_experiment(
     figure_data = pool.submit(env.figure_data) if env.figure_data is not None else None
     compile_config = _compiler(exp, env, sw, chunks[0], mesh, n_dev, stream)
     futures = [pool.submit(compile_config, m, ue, name) for m, ue, name, *_ in todo]
-    sweep = _Sweep(
-        exp,
-        env,
-        out,
-        manifest,
-        todo,
-        futures,
-        chunks,
-        lay,
-        devices,
-        n_skipped,
-        stream,
-        figure_data,
-    )
+    parts = (manifest, todo, futures, chunks, lay, devices, n_skipped, stream, figure_data)
+    sweep = _Sweep(exp, env, out, *parts)
 
     def finish(progress: bool = True) -> Path:
         try:

@@ -71,7 +71,7 @@ class _FigureJobs:
             self.pool.shutdown()
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m jcps.reproduce", description=__doc__)
     parser.add_argument("--profile", default="quick", help="quick (CPU) or paper (GPU)")
     parser.add_argument(
@@ -87,7 +87,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--pubsve-impl", choices=("xla", "pallas"), help="as python -m jcps.sweep's"
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     root = Path(args.results or f"build/{args.profile}")
     if not Path(args.experiments).is_dir():
         print(
