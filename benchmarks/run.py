@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -181,17 +182,21 @@ def bench_pair(
     method: str,
     env_name: str = "rastrigin",
     ref_episodes: int = 2000,
-    pairs: int = 5,
+    pairs: int = 7,
 ) -> dict:
     """The reference loop and jcps timed in turn, ``pairs`` times after a warm-up of
     each, the order alternating (reference first in even pairs, jcps first in odd):
     drift slower than one pair then moves both of a pair's times. ``ratio`` is the
-    median of the pairs' ratios; ``ratio_of_medians``, the quotient of each side's
+    median of the pairs' ratios (seven pairs; five in the runs before 2026-12-23: on
+    the shared 2-core machine single pairs of one run spread from 78x to 136x, and
+    the median of more pairs moves less with one slow pair); ``load_avg`` is the host's
+    1-, 5- and 15-minute load when the row began; ``ratio_of_medians``, the quotient of each side's
     median rate, is the statistic of the runs before 027e920 (each side's calls timed
     apart). Over the four runs at 027e920 the two differed by 2 % (median of the 20
     ratios; 9 % at most), and a pair's two times correlated from −0.82 to +0.83
     (median 0.43): much of the noise here is not shared by the two sides, so pairing
     removes little of it."""
+    load = os.getloadavg()
     ref_call = _reference_call(ref_episodes, update_every, method, env_name)
     call, total, t_compile = _jcps_call(n_runs, n_episodes, update_every, method, env_name)
     ref_t, ours_t = [], []
@@ -210,13 +215,17 @@ def bench_pair(
         "ratio": float(np.median(ratios)),
         "ratio_of_medians": ours["episodes_per_s"] / ref["episodes_per_s"],
         "pair_ratios": ratios,
+        "load_avg": list(load),
     }
 
 
 def _pairs_text(row: dict) -> str:
     """A ``bench_pair`` row's pairs and the quotient of its medians, for the table."""
     pairs = ", ".join(f"{x:,.0f}" for x in row["pair_ratios"])
-    return f"median of pairs {pairs}; ratio of the medians {row['ratio_of_medians']:,.0f}x"
+    return (
+        f"median of pairs {pairs}; ratio of the medians {row['ratio_of_medians']:,.0f}x; "
+        f"load {row['load_avg'][0]:.2f}"
+    )
 
 
 def bench_arm(batches: tuple[int, ...] = (256,)) -> dict:
@@ -396,7 +405,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     set_pubsve_impl(args)
     device = jax.devices()[0]
-    print(f"device: {device.platform} ({device.device_kind}), {platform.node()}")
+    load_start = os.getloadavg()
+    print(
+        f"device: {device.platform} ({device.device_kind}), {platform.node()}; "
+        f"load {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f}"
+    )
     rows = {}
     for method in ("creps", "acreps", "ccmaes"):
         # aC-REPS's cost per episode grows with the history: both sides get the same length.
@@ -502,7 +515,14 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(
             json.dumps(
-                {"device": str(device), "pubsve_impl": pubsve_impl(), **provenance(), **rows},
+                {
+                    "device": str(device),
+                    "pubsve_impl": pubsve_impl(),
+                    **provenance(),
+                    # the host's 1-, 5-, 15-minute load averages at the start and the end
+                    "load_avg": {"start": list(load_start), "end": list(os.getloadavg())},
+                    **rows,
+                },
                 indent=2,
             )
         )
