@@ -294,6 +294,7 @@ print("on:", on, "ffi:", "jcps_sor_full_sweep" in text, "same:", bool(np.array_e
 """
 
 
+@pytest.mark.slow  # a fresh Python and JAX process each, and a C++ build for the truncation
 @needs_compiler
 @pytest.mark.parametrize(("corrupt", "rebuild"), [(_truncate, "compiled"), (_flip, "copied")])
 def test_a_corrupted_cache_crashes_no_process_and_the_rebuild_gives_the_xla_loops_lambda(

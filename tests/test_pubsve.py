@@ -126,6 +126,7 @@ def test_kernel_width_rule():
     assert float(pubsve.kernel_width(s, jnp.ones(3, bool))) == pytest.approx(20 / 3)
 
 
+@pytest.mark.slow  # interpreted Pallas to tol 1e-10 (up to 20,000 sweeps) on two cores
 def test_pallas_kernel_matches_slsqp_and_the_xla_loop():
     """The one-kernel SOR (Pallas, interpreted on the CPU) against the same oracle,
     and against the XLA loop: vmapped, masked rows, a warm start, n not a power of 2."""
@@ -376,6 +377,7 @@ def test_native_kernel_off_by_choice_or_failure(monkeypatch, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow  # a C++ build in a fresh cache (test_adversarial_native builds one too)
 @needs_compiler
 def test_native_kernel_is_built_and_checked_on_first_use_inside_a_trace(monkeypatch, tmp_path):
     """A fresh cache, first needed while a jit traces (the usual case): built, checked

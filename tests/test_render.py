@@ -92,6 +92,7 @@ def write_arm_folder(folder, n_learned: int = 2) -> None:
     )
 
 
+@pytest.mark.slow  # renders the throw's 40 frames with MuJoCo
 def test_fig4a_writes_the_rendered_still_and_the_animation(gl, tmp_path):
     write_arm_folder(tmp_path / "arm")
     made = figures.arm_throw(tmp_path / "arm", tmp_path / "figs", "fig4a_arm_throw", (60, 80))

@@ -47,6 +47,22 @@ def tiny(tmp_path):
     return path
 
 
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """The tiny experiment swept once, uninterrupted, on one device: the reference the
+    tests below compare with (read only; a test that changes a folder copies it)."""
+    base = tmp_path_factory.mktemp("tiny_sweep")
+    path = base / "tiny.toml"
+    path.write_text(TINY)
+    return sweep.run_experiment(config.load(path), base / "res" / "rastrigin", progress=False)
+
+
+def _copy(folder, to):
+    import shutil
+
+    return shutil.copytree(folder, to)
+
+
 def test_every_experiment_file_parses(monkeypatch):
     """Every file and profile parses; its planned memory is for the machine that runs
     it (the paper's studies plan ~12 GB per device call), so the budget here is large."""
@@ -164,10 +180,9 @@ def test_cli_reports_bad_files_without_running(tiny, capsys, monkeypatch):
     assert "epsilon" in capsys.readouterr().err
 
 
-def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
+def test_sweep_writes_results_resumes_and_draws(tiny, tiny_sweep, tmp_path):
     exp = config.load(tiny)
-    out = tmp_path / "res" / "rastrigin"
-    sweep.run_experiment(exp, out, progress=False)
+    out = _copy(tiny_sweep, tmp_path / "res" / "rastrigin")  # run_experiment(exp, out)
     manifest, runs = results.load_runs(out)
     assert set(runs) == {("creps", 50), ("creps", 100)}
     arr = runs[("creps", 50)]
@@ -206,12 +221,11 @@ def test_sweep_writes_results_resumes_and_draws(tiny, tmp_path):
     assert {"fig2a_rastrigin_landscape.png", "fig2b_rastrigin_learning_curves.pdf"} <= names
 
 
-def test_scheme_1_files_resume_and_verify(tiny, tmp_path):
+def test_scheme_1_files_resume_and_verify(tiny, tiny_sweep, tmp_path):
     """A file whose hash predates the hashed switches (scheme 1) is kept by --resume
     and verified where the switches resolve as they did, and recomputed otherwise."""
     exp = config.load(tiny)
-    out = tmp_path / "res"
-    sweep.run_experiment(exp, out, progress=False)
+    out = _copy(tiny_sweep, tmp_path / "res")  # sweep.run_experiment(exp, out)
     path = out / "creps__ue50.npz"
     arrays = dict(results.load_npz(path))
     legacy = sweep._config_hash(exp, "creps", 50, 1, None)
@@ -240,9 +254,9 @@ def test_scheme_1_files_resume_and_verify(tiny, tmp_path):
     assert hashes["xla"] == sweep.config_hash(exp_a, "acreps", 50, 1, "cpu")  # the default
 
 
-def test_chunked_sweep_equals_one_call(tiny, tmp_path):
+def test_chunked_sweep_equals_one_call(tiny, tiny_sweep, tmp_path):
     # max_batch = 5 over 2 x 3 runs: two chunks and 4 padded runs (more than R = 3).
-    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    one = tiny_sweep
     tiny.write_text(TINY.replace('dtype = "float64"', 'dtype = "float64"\nmax_batch = 5'))
     chunked = sweep.run_experiment(config.load(tiny), tmp_path / "chunked", progress=False)
     for name in ("creps__ue50.npz", "creps__ue100.npz"):
@@ -251,17 +265,14 @@ def test_chunked_sweep_equals_one_call(tiny, tmp_path):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
 
 
-def test_experiments_started_together_equal_one_at_a_time(tiny, tmp_path):
+def test_experiments_started_together_equal_one_at_a_time(tiny, tiny_sweep, tmp_path):
     """Two experiments compiling in one shared pool (as ``jcps.paper.reproduce`` starts
     them) give the arrays of each run on its own."""
     from concurrent.futures import ThreadPoolExecutor
 
     exp_a = config.load(tiny)
     exp_b = config.load(tiny, n_runs=2)
-    alone = [
-        sweep.run_experiment(e, tmp_path / f"alone{i}", progress=False)
-        for i, e in enumerate((exp_a, exp_b))
-    ]
+    alone = [tiny_sweep, sweep.run_experiment(exp_b, tmp_path / "alone1", progress=False)]
     with ThreadPoolExecutor(max_workers=2) as pool:
         finishers = [
             sweep.start_experiment(e, tmp_path / f"shared{i}", pool=pool)
@@ -324,12 +335,13 @@ def test_catapult_sweep_draws_fig3(tmp_path):
     assert np.all(np.isfinite(rows["test_error"]))
 
 
-def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
+@pytest.mark.slow
+def test_sharded_over_four_host_devices_equals_one_device(tiny, tiny_sweep, tmp_path):
     """The batch of runs sharded over 4 forced CPU devices gives the same arrays."""
     import os
     import subprocess
 
-    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    one = tiny_sweep
     env = os.environ | {
         "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
         "JAX_PLATFORMS": "cpu",
@@ -352,7 +364,8 @@ def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
             np.testing.assert_allclose(a[k], b[k], rtol=SHAPE_RTOL, atol=1e-12)
 
 
-def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
+@pytest.mark.slow
+def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tiny_sweep, tmp_path):
     """Kill a sweep process (SIGKILL) once its first configuration is written, resume
     it, and get the same arrays as an uninterrupted sweep; no temporary file is left."""
     import os
@@ -360,7 +373,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
     import subprocess
     import time
 
-    whole = sweep.run_experiment(config.load(tiny), tmp_path / "whole", progress=False)
+    whole = tiny_sweep
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "jcps.experiment.sweep", str(tiny), "--out", str(out), "--quiet"]
     env = os.environ | {"JAX_PLATFORMS": "cpu"}
@@ -380,14 +393,15 @@ def test_sigkill_then_resume_equals_an_uninterrupted_sweep(tiny, tmp_path):
             np.testing.assert_array_equal(a[k], b[k])
 
 
-def test_two_distributed_processes_equal_one_process(tiny, tmp_path):
+@pytest.mark.slow
+def test_two_distributed_processes_equal_one_process(tiny, tiny_sweep, tmp_path):
     """``--distributed``: two jax.distributed processes on localhost (one CPU device
     each, gloo collectives) shard the runs between them and write the same arrays."""
     import os
     import socket
     import subprocess
 
-    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
+    one = tiny_sweep
     with socket.socket() as sock:
         sock.bind(("localhost", 0))
         port = sock.getsockname()[1]
