@@ -131,6 +131,41 @@ def test_mde_matches_hand_formula_and_simulated_power():
         stats.mde_paired([1.0])
 
 
+def test_n_for_margin_matches_hand_formula_and_simulated_power():
+    """TOST at a true difference of 0 with n_for_margin's runs has ~80 % power (both
+    one-sided signed-rank tests reject), as does the one-sided non-inferiority test."""
+    rng = np.random.default_rng(13)
+    sd, margin = 1.0, 0.45
+    z2 = 1.6448536269514722 + 1.2815515655446004  # z_0.95 + z_0.9
+    z1 = 1.6448536269514722 + 0.8416212335729143  # z_0.95 + z_0.8
+    n2, n1 = stats.n_for_margin(sd, margin, 2), stats.n_for_margin(sd, margin, 1)
+    assert n2 == int(np.ceil((z2 * sd / margin) ** 2 * np.pi / 3))
+    assert n1 == int(np.ceil((z1 * sd / margin) ** 2 * np.pi / 3))
+    tost = [stats.tost_paired(rng.standard_normal(n2) * sd, margin) < 0.05 for _ in range(500)]
+    assert 0.73 <= np.mean(tost) <= 0.87
+    one = [
+        stats.noninferiority_paired(rng.standard_normal(n1) * sd, margin) < 0.05 for _ in range(500)
+    ]
+    assert 0.73 <= np.mean(one) <= 0.87
+    assert stats.n_for_margin(0.0, 0.1) == 5  # identical runs: the exact test's floor
+    with pytest.raises(ValueError, match="sides"):
+        stats.n_for_margin(1.0, 0.1, sides=3)
+    with pytest.raises(ValueError, match="margin"):
+        stats.n_for_margin(1.0, -0.1)
+
+
+def test_mcnemar_two_sided_matches_binomial_sum():
+    from math import comb
+
+    for a, b in [(3, 9), (9, 3), (0, 6), (5, 5), (1, 0), (12, 30)]:
+        m, k = a + b, min(a, b)
+        tail = sum(comb(m, i) for i in range(k + 1)) / 2**m
+        assert stats.mcnemar(a, b) == pytest.approx(min(1.0, 2 * tail), rel=1e-12)
+    assert stats.mcnemar(0, 0) == 1.0
+    with pytest.raises(ValueError, match="only_a"):
+        stats.mcnemar(-1, 2)
+
+
 def _hand_holm(p):
     m = len(p)
     out = [0.0] * m

@@ -65,6 +65,18 @@ def mcnemar_greater(only_b: int, only_a: int) -> float:
     return float(scipy.stats.binomtest(only_b, only_b + only_a, 0.5, "greater").pvalue)
 
 
+def mcnemar(only_a: int, only_b: int) -> float:
+    """The exact McNemar test of paired yes/no outcomes, two-sided: twice the smaller
+    binomial tail of the ``only_a`` : ``only_b`` discordant pairs at 1/2 (capped at 1;
+    1.0 where no pair is discordant)."""
+    for name, v in (("only_a", only_a), ("only_b", only_b)):
+        if int(v) != v or v < 0:
+            raise ValueError(f"{name} must be a count (a non-negative integer), got {v}")
+    if not only_a + only_b:
+        return 1.0
+    return float(scipy.stats.binomtest(int(only_a), int(only_a + only_b), 0.5).pvalue)
+
+
 def wilcoxon_tables(
     exp: Experiment, method: str = "acreps", baseline: str = "creps"
 ) -> dict[str, list[dict]]:
@@ -246,13 +258,36 @@ def mde_paired(d, alpha: float = ALPHA, power: float = 0.8) -> float:
     return float(z * np.std(d, ddof=1) / np.sqrt(d.size * 3 / np.pi))
 
 
+def n_for_margin(sd: float, margin: float, sides: int = 2, alpha: float = ALPHA,
+                 power: float = 0.8) -> int:  # fmt: skip
+    """The paired runs a margin test needs for ``power`` when the true difference is 0:
+    TOST within ±``margin`` (``sides`` = 2; both one-sided tests at ``alpha`` must
+    reject, so n = ((z_{1−α} + z_{(1+power)/2})·sd/margin)²) or a one-sided
+    non-inferiority / small-gain test (``sides`` = 1: z_power in place of
+    z_{(1+power)/2}), times π/3 for the signed-rank test's efficiency 3/π under normal
+    differences of SD ``sd``; rounded up, and at least the ⌈log2(1/α)⌉ pairs the exact
+    one-sided signed-rank test needs to reach p < α at all."""
+    if not (np.isfinite(sd) and sd >= 0):
+        raise ValueError(f"sd must be a finite non-negative number, got {sd}")
+    margin = _check_margin(margin)
+    if sides not in (1, 2):
+        raise ValueError(f"sides must be 1 (one-sided) or 2 (TOST), got {sides}")
+    if not (0 < alpha < 1 and 0 < power < 1):
+        raise ValueError(f"alpha and power must be in (0, 1), got {alpha}, {power}")
+    z_power = scipy.stats.norm.ppf((1 + power) / 2 if sides == 2 else power)
+    z = scipy.stats.norm.ppf(1 - alpha) + z_power
+    floor = int(np.ceil(np.log2(1 / alpha)))
+    return max(floor, int(np.ceil((z * sd / margin) ** 2 * np.pi / 3)))
+
+
 def paired_effect(x, y, snapshot: str, units: str, margin: float | None = None) -> dict:
     """The effect of x − y (paired runs, lower is better) at one snapshot: the
     Hodges–Lehmann estimate with its 95 % interval, the minimal detectable shift at 80 %
     power, the two-sided Wilcoxon p and, with a ``margin``, the equivalence (TOST),
     non-inferiority (not worse by the margin) and non-superiority (no gain of the
-    margin) p-values. Plain floats (None for an interval or MDE that too few pairs
-    cannot give), for the report's JSON."""
+    margin) p-values and the runs the TOST (``n_equivalence``) and the one-sided margin
+    tests (``n_one_sided``) need for 80 % power (``n_for_margin``). Plain floats (None
+    for an interval or MDE that too few pairs cannot give), for the report's JSON."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"paired_effect needs two equal 1-d arrays, got {x.shape}, {y.shape}")
@@ -273,6 +308,10 @@ def paired_effect(x, y, snapshot: str, units: str, margin: float | None = None) 
         out["p_equivalence"] = tost_paired(d, margin)
         out["p_noninferior"] = noninferiority_paired(d, margin)
         out["p_small_gain"] = nonsuperiority_paired(d, margin)
+        sd = float(np.std(d, ddof=1)) if d.size >= 2 else None
+        # the runs each margin test needs for 80 % power at a true difference of 0
+        out["n_equivalence"] = None if sd is None else n_for_margin(sd, margin, 2)
+        out["n_one_sided"] = None if sd is None else n_for_margin(sd, margin, 1)
     return out
 
 
