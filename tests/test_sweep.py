@@ -478,6 +478,18 @@ def test_a_device_sweeps_dirty_tree_resolves_to_the_commit_it_ran(tmp_path, monk
     assert provenance.resolve_commit(recorded | {"diff_sha256": "0" * 64}) is None
     assert provenance.resolve_commit(recorded | {"dirty_files": ["new.py"]}) is None
     assert provenance.resolve_commit(recorded | {"dirty": False}) is None
+    # A file new since the recorded commit was untracked on the device: the record
+    # hashes the tracked files' diff, then its name and content (``git_state``).
+    c = git("rev-parse", "HEAD").strip()
+    (tmp_path / "a.py").write_text("x = 4\n")
+    (tmp_path / "n.py").write_text("y = 1\n")
+    git("add", "a.py", "n.py")
+    git("commit", "-qm", "D")
+    d = git("rev-parse", "HEAD").strip()
+    text = git("diff", c, d, "--", "a.py") + "\nn.py\n" + hashlib.sha256(b"y = 1\n").hexdigest()
+    device = {"commit": c, "dirty": True, "dirty_files": ["a.py", "n.py"],
+              "diff_sha256": hashlib.sha256(text.encode()).hexdigest()}  # fmt: skip
+    assert provenance.resolve_commit(device) == d
 
 
 def test_benchmark_json_names_its_code_packages_and_solvers():

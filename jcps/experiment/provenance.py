@@ -86,13 +86,33 @@ def resolve_commit(git: dict) -> str | None:
         if not set(files) <= tracked:  # an untracked file or a change never committed
             return None
         candidates = _git("-C", top, "rev-list", "--ancestry-path", f"{commit}..HEAD").split()
+        # Files the recorded commit lacks were untracked there: the record holds their
+        # names and contents' hashes after the diff of the others (``git_state``).
+        known = set(_git("-C", top, "ls-tree", "-r", "-z", "--name-only", commit).split("\0"))
+        new = sorted(f for f in files if f not in known)
         for x in candidates:
-            diff = _git("-C", top, "diff", commit, x, "--", ".", ":(exclude)results")
-            if hashlib.sha256(diff.encode()).hexdigest() == sha:
-                return x
+            try:
+                if _recorded_diff(top, commit, x, new) == sha:
+                    return x
+            except subprocess.CalledProcessError:  # x lacks one of the new files
+                continue
     except (OSError, subprocess.CalledProcessError):
         return None
     return None
+
+
+def _recorded_diff(top: str, commit: str, x: str, new: list[str]) -> str:
+    """What ``git_state`` would have hashed for the code of ``x`` on a checkout of
+    ``commit``: the diff of the tracked files, then each new file's name and hash."""
+    outside = ["--", ".", ":(exclude)results", *(f":(exclude){f}" for f in new)]
+    changed = _git("-C", top, "diff", "--name-only", commit, x, *outside).strip()
+    diff = _git("-C", top, "diff", commit, x, *outside) if changed else ""
+    for name in new:
+        data = subprocess.run(
+            ["git", "-C", top, "show", f"{x}:{name}"], capture_output=True, check=True
+        ).stdout
+        diff += f"\n{name}\n" + hashlib.sha256(data).hexdigest()
+    return hashlib.sha256(diff.encode()).hexdigest()
 
 
 def resolved_git(git: dict) -> dict:
@@ -108,8 +128,8 @@ def resolved_git(git: dict) -> dict:
         "diff_sha256": None,
         "dirty_files": [],
         "recorded": git,
-        "resolved_how": f"the recorded diff_sha256 is sha256(git diff {git['commit'][:10]} "
-        f"{resolved[:10]} -- . ':(exclude)results')",
+        "resolved_how": f"the recorded diff_sha256 is that of git diff {git['commit'][:10]} "
+        f"{resolved[:10]} -- . ':(exclude)results' (files new since, by name and content hash)",
     }
 
 
