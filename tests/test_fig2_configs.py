@@ -55,3 +55,43 @@ def test_fig2_at_the_paper_configurations_against_the_raw_arrays():
     n_div = int(np.sum(np.any(reached[:, :-1] & (err[:, 1:] > 0.1), axis=1)))
     div = rows[3]["claims"][2]["statistic"]
     assert f"creps (update every 200, ε = 1, ridge = 0.0001): {n_div}/50 runs diverge" in div
+
+
+def test_similar_optimum_counts_runs_at_the_optimum_against_the_raw_arrays():
+    """fig2_same at the picks: the runs at the optimum (final error ≤ δ = 1e-3 × the
+    initial median) per method and the exact two-sided McNemar p, from ``np.load`` and
+    a binomial sum; the verdict reads the share test too."""
+    from math import comb
+
+    from jcps.paper.claims_fig2 import same_claim
+
+    exp = Experiment(PAPER / "rastrigin")
+    row = same_claim(exp, "w")
+    raw = {}
+    for m in ("acreps", "creps"):
+        pick = exp.best(m)
+        r = _npz(PAPER / f"rastrigin/{m}__ue{pick['update_every']}.npz")
+        raw[m] = r["test_error"][int(np.flatnonzero(r["epsilon"] == pick["epsilon"])[0])]
+    margin = 1e-3 * np.median(np.concatenate([raw["acreps"][:, 0], raw["creps"][:, 0]]))
+    at = {m: raw[m][:, -1] <= margin for m in raw}  # the rounding floor is far below δ
+    only_a = int(np.sum(at["acreps"] & ~at["creps"]))
+    only_c = int(np.sum(at["creps"] & ~at["acreps"]))
+    k, n = min(only_a, only_c), only_a + only_c
+    p = min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2**n)
+    opt = row["at_optimum"]
+    assert (opt["acreps"], opt["creps"]) == (int(at["acreps"].sum()), int(at["creps"].sum()))
+    assert (opt["only_acreps"], opt["only_creps"]) == (only_a, only_c)
+    assert opt["p"] == pytest.approx(p, rel=1e-12)
+    assert row["tests"]["share"]["p"] == pytest.approx(p, rel=1e-12)
+    assert f"aC-REPS {opt['acreps']}/50, C-REPS {opt['creps']}/50 runs" in row["statistic"]
+
+
+def test_verdict_same_optimum_needs_both_parts():
+    from jcps.paper import verdicts
+
+    v = verdicts.verdict_same_optimum
+    assert v(0.01, 0.5, 0.6, 0.6) == verdicts.REPRODUCED
+    assert v(0.01, 0.5, 0.2, 0.03) == verdicts.INCONCLUSIVE  # shares differ uncorrected only
+    assert v(0.01, 0.5, 0.01, 0.001) == verdicts.NOT_REPRODUCED  # the shares differ
+    assert v(0.3, 0.01, 0.6, 0.6) == verdicts.NOT_REPRODUCED  # the locations differ
+    assert v(0.3, 0.5, 0.6, 0.6) == verdicts.INCONCLUSIVE

@@ -154,6 +154,14 @@ def test_n_for_margin_matches_hand_formula_and_simulated_power():
         stats.n_for_margin(1.0, -0.1)
 
 
+def test_wilcoxon_greater_matches_sign_flip_enumeration():
+    rng = np.random.default_rng(17)
+    x, y = rng.standard_normal(11) + 0.4, rng.standard_normal(11)
+    assert stats.wilcoxon_greater(x, y) == pytest.approx(_brute_one_sided_p(x - y), abs=1e-12)
+    assert stats.wilcoxon_greater(y, x) == pytest.approx(_brute_one_sided_p(y - x), abs=1e-12)
+    assert stats.wilcoxon_greater(x, x) == 1.0
+
+
 def test_mcnemar_two_sided_matches_binomial_sum():
     from math import comb
 

@@ -162,7 +162,7 @@ def claim_verdicts(root: Path) -> dict[str, tuple[str, str]]:
     from jcps.paper.verdicts import apply_family
 
     claims = fig2_claims(root, None) + fig3_claims(root, None)
-    claims += fig4_claims(root) + fig5_claims(root, None)
+    claims += fig4_claims(root) + fig5_claims(root, None, scaled=False)
     apply_family(claims)
     return {c["id"]: (c["verdict"], c["verdict_uncorrected"]) for c in claims}
 

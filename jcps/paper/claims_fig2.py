@@ -17,6 +17,7 @@ from jcps.paper.stats import (
     diverged,
     first_below,
     fmt_p,
+    mcnemar,
     paired_effect,
     window_mean,
 )
@@ -27,7 +28,7 @@ from jcps.paper.verdicts import (
     margin_optimum,
     not_tested,
     verdict_diverge,
-    verdict_equal,
+    verdict_same_optimum,
 )
 
 
@@ -76,8 +77,26 @@ def same_optimum_effects(exp: Experiment) -> tuple[dict, list[dict], str]:
     return primary, sens, why
 
 
+def at_optimum(exp: Experiment, margin: float) -> dict:
+    """Runs of aC-REPS's and C-REPS's picks at the optimum (final error ≤ ``margin``,
+    floored at the rounding level): the counts, the discordant pairs (the runs share
+    seeds) and the paired exact McNemar p, two-sided."""
+    fa = np.maximum(exp.curve(exp.best("acreps"))[0][:, -1], exp.floor) <= margin
+    fc = np.maximum(exp.curve(exp.best("creps"))[0][:, -1], exp.floor) <= margin
+    only_a, only_c = int(np.sum(fa & ~fc)), int(np.sum(fc & ~fa))
+    return {
+        "acreps": int(fa.sum()),
+        "creps": int(fc.sum()),
+        "n": int(fa.size),
+        "only_acreps": only_a,
+        "only_creps": only_c,
+        "p": mcnemar(only_a, only_c),
+    }
+
+
 def same_claim(exp: Experiment, words: str) -> dict:
-    """Fig. 2's "similar optimum": equivalence of the final errors within ±δ."""
+    """Fig. 2's "similar optimum": equivalence of the final errors within ±δ and no
+    difference in the share of runs at the optimum (``verdicts.verdict_same_optimum``)."""
     a, c = exp.best("acreps"), exp.best("creps")
     e, sens, why = same_optimum_effects(exp)
     ea, _ = exp.curve(a)
@@ -85,24 +104,32 @@ def same_claim(exp: Experiment, words: str) -> dict:
     initial = float(np.median(np.concatenate([ea[:, 0], ec[:, 0]])))
     ma = float(np.median(np.maximum(ea[:, -1], exp.floor)))
     mc = float(np.median(np.maximum(ec[:, -1], exp.floor)))
-    return claim(
+    opt = at_optimum(exp, e["margin"])
+    row = claim(
         "Fig. 2",
         "fig2_same",
         words,
         f"final median error aC-REPS {ma:.2g}, C-REPS {mc:.2g} (initial {initial:.3g}; "
-        f"errors below the rounding floor {exp.floor:.2g} count as the floor)",
-        f"Wilcoxon {fmt_p(e['p'])}; TOST ±{e['margin']:.3g} {fmt_p(e['p_equivalence'])}",
+        f"errors below the rounding floor {exp.floor:.2g} count as the floor); at the "
+        f"optimum (final error ≤ δ = {e['margin']:.3g}): aC-REPS {opt['acreps']}/{opt['n']}, "
+        f"C-REPS {opt['creps']}/{opt['n']} runs ({opt['only_acreps']} only aC-REPS, "
+        f"{opt['only_creps']} only C-REPS)",
+        f"Wilcoxon {fmt_p(e['p'])}; TOST ±{e['margin']:.3g} {fmt_p(e['p_equivalence'])}; "
+        f"McNemar (at the optimum, two-sided) {fmt_p(opt['p'])}",
         ea.shape[0],
         f"{exp.describe(a)} vs {exp.describe(c)}",
         "rastrigin",
         None,
-        verdict_equal.__doc__ + f" The {why}." + FAMILY,
+        verdict_same_optimum.__doc__ + f" The {why}." + FAMILY,
         pairs=ea.shape[0],
         effect=e,
         sensitivity=sens,
-        tests={"difference": e["p"], "equivalence": e["p_equivalence"]},
-        decide=lambda t: verdict_equal(t["equivalence"], t["difference"]),
+        tests={"difference": e["p"], "equivalence": e["p_equivalence"], "share": opt["p"]},
+        decide=lambda t: verdict_same_optimum(
+            t["equivalence"], t["difference"], t["share"], opt["p"]
+        ),
     )
+    return row | {"at_optimum": opt}
 
 
 def divergence_table(exp: Experiment) -> list[dict]:

@@ -209,7 +209,7 @@ def scaled_claims(power: Path, root: Path, skip: dict | None = None) -> list[dic
                 continue
             scratch = Path(tmp) / name
             point = as_fig5_root(folder, value, scratch, root / REFERENCE / "test_contexts.npz")
-            claims = fig5_claims(scratch, None)
+            claims = fig5_claims(scratch, None, scaled=False)
             family = apply_family(claims)
             out.append({"folder": name, "point": point, "claims": claims, "family": family})
     return out

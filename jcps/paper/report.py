@@ -229,9 +229,20 @@ def _md_claims(rep: dict) -> list[str]:
         "for equivalence within a stated "
         "margin δ (TOST; non-inferiority for 'at least as fast'), difference claims for a "
         "gain smaller than δ: a verdict is reproduced, not reproduced or inconclusive "
-        "(neither shown). "
-        f"The family is every p-value a verdict reads ({fam.get('size', 0)} tests): "
-        "verdicts use Holm's correction over it; Benjamini–Hochberg is shown beside. "
+        "(neither shown); the margin column gives the runs its margin test would need "
+        "for 80 % power if the true difference were 0 (normal approximation from the "
+        "differences' SD, efficiency 3/π: `stats.n_for_margin`), so a reader sees where "
+        "a margin test could hardly succeed (like the MDE, very conservative for "
+        "heavy-tailed differences: Fig. 2's similar optimum, most runs at the rounding "
+        "floor and a few stuck, shows equivalence at 50 runs where it asks for tens of "
+        "thousands). "
+        f"The claim table is one family: every p-value a verdict reads "
+        f"({fam.get('size', 0)} tests); verdicts use Holm's correction over it, "
+        "Benjamini–Hochberg is shown beside. Each later section (Fig. 2 at the paper's "
+        "configurations and both ridges, the held-out selection, Fig. 5's power and "
+        "3,000-run tests, the Fig. 3(b) cells, the study tables) is a secondary analysis "
+        "that corrects within itself (its family is stated there) and changes no verdict "
+        "of the claim table. "
         "Each verdict's rule and margin are in the section below the table and in "
         "`jcps/paper/verdicts.py` (the outlook's and the continuous selection's in "
         "`jcps/paper/report_outlook.py` and `report_selection.py`).",
@@ -295,7 +306,9 @@ def _md_margin(c: dict) -> str:
         if name in tests:
             h = tests[name]["p_holm"] if "p_holm" in tests[name] else tests[name]["p"]
             shown = "shown" if h < ALPHA else "not shown"
-            return f"{word}{fmt(e['margin'])}: {shown} (Holm p {fmt(h, 2)})"
+            need = e.get("n_equivalence" if name == "equivalence" else "n_one_sided")
+            power = f"; 80 % power needs {need:,} runs (has {e['n']:,})" if need else ""
+            return f"{word}{fmt(e['margin'])}: {shown} (Holm p {fmt(h, 2)}){power}"
     return "n/a: no margin test in this rule"
 
 

@@ -36,6 +36,15 @@ def wilcoxon(x: np.ndarray, y: np.ndarray) -> float:
     return float(scipy.stats.wilcoxon(x, y).pvalue)
 
 
+def wilcoxon_greater(x: np.ndarray, y: np.ndarray) -> float:
+    """One-sided paired Wilcoxon signed-rank p-value of H1: x − y is located above 0
+    (1.0 where all pairs are equal)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if not np.any(x != y):
+        return 1.0
+    return float(scipy.stats.wilcoxon(x, y, alternative="greater").pvalue)
+
+
 def mark(p: float, x: np.ndarray, y: np.ndarray) -> str:
     """Fig. 3(b)'s mark for x (aC-REPS) against y (C-REPS): + better, o n.s., − worse."""
     diff = float(np.median(np.asarray(x) - np.asarray(y)))
@@ -266,7 +275,9 @@ def n_for_margin(sd: float, margin: float, sides: int = 2, alpha: float = ALPHA,
     non-inferiority / small-gain test (``sides`` = 1: z_power in place of
     z_{(1+power)/2}), times π/3 for the signed-rank test's efficiency 3/π under normal
     differences of SD ``sd``; rounded up, and at least the ⌈log2(1/α)⌉ pairs the exact
-    one-sided signed-rank test needs to reach p < α at all."""
+    one-sided signed-rank test needs to reach p < α at all. As ``mde_paired``, very
+    conservative for heavy-tailed differences (a few runs far off inflate the SD,
+    the signed-rank test hardly sees them)."""
     if not (np.isfinite(sd) and sd >= 0):
         raise ValueError(f"sd must be a finite non-negative number, got {sd}")
     margin = _check_margin(margin)

@@ -101,8 +101,7 @@ def margin_error(reference: float, what: str = "the reference's median") -> tupl
     why = (
         f"margin δ = {m:.3g} = {MARGIN_FRACTION:.0%} of {what} ({reference:.3g}): a gap "
         "smaller than a twentieth of the level is below what the paper's curves resolve "
-        "and what its words ('about equal', 'slightly better') distinguish; fixed before "
-        "the differences were looked at"
+        "and what its words ('about equal', 'slightly better') distinguish"
     )
     return m, why
 
@@ -130,7 +129,7 @@ def margin_log_area(initial: float, final: float) -> tuple[float, str]:
         f"margin δ = {m:.3g} decades = {MARGIN_FRACTION:.0%} of the {span:.3g} decades the "
         "median curves fall from the initial error: the area between two curves "
         "smaller than a twentieth of the learning that happened is not 'much faster' "
-        "and is 'as fast'; fixed before the differences were looked at"
+        "and is 'as fast'"
     )
     return m, why
 
@@ -180,6 +179,26 @@ def verdict_equal(p_equivalence: float, p: float) -> str:
     return NOT_REPRODUCED if p < ALPHA else INCONCLUSIVE
 
 
+def verdict_same_optimum(p_equivalence: float, p: float, p_share: float,
+                          p_share_uncorrected: float) -> str:  # fmt: skip
+    """ "A similar optimum" needs both parts: the final errors' location equivalent
+    within ±δ (TOST p < 0.05) and the share of runs at the optimum (final error ≤ δ)
+    not different (the paired exact McNemar test, two-sided). Reproduced if the
+    location is equivalent and the shares do not differ even uncorrected (McNemar
+    p ≥ 0.05 before the family's correction: a correction must not make sameness
+    easier to show); not reproduced if the shares differ (McNemar p < 0.05 after the
+    correction) or, without the location's equivalence, the locations differ
+    (Wilcoxon p < 0.05); inconclusive otherwise (neither shown, or a share difference
+    significant only uncorrected). The location test alone passes stuck runs as long
+    as most runs reach the optimum; an equivalence of the shares is not required (at
+    50 runs no useful margin on a share could be shown)."""
+    if p_share < ALPHA:
+        return NOT_REPRODUCED
+    if p_equivalence < ALPHA:
+        return REPRODUCED if p_share_uncorrected >= ALPHA else INCONCLUSIVE
+    return NOT_REPRODUCED if p < ALPHA else INCONCLUSIVE
+
+
 def verdict_noninferior(p_noninferior: float, p: float, diff: float) -> str:
     """ "At least as fast" (lower is better): reproduced if non-inferiority is shown
     (one-sided signed-rank test of H0: worse by δ or more, p < 0.05); not reproduced
@@ -195,7 +214,9 @@ def verdict_hill(
 ) -> str:
     """Reproduced if active selection is significantly better inside [5, 7] (paired,
     Hodges–Lehmann effect < 0) and its gain there is significantly larger than
-    outside ("primarily"); partly if only the first holds; not reproduced if it is
+    outside ("primarily": a one-sided signed-rank test of the per-run gain inside
+    [5, 7] minus the gain outside, H1: larger inside, the claim's direction); partly
+    if only the first holds; not reproduced if it is
     significantly worse inside [5, 7] or its gain there is shown smaller than δ
     (one-sided, p < 0.05); inconclusive otherwise."""
     better = p < ALPHA and diff < 0
