@@ -19,6 +19,10 @@ from jcps.methods import ccmaes
 RTOL = 1e-10
 
 
+# One jitted update for the module: a problem's shapes compile once for every test.
+update = jax.jit(ccmaes.update, static_argnums=0)
+
+
 def _problem(key, n=2, M=1, N=20, p_scale=0.1, g=3):
     """A random state and training set (raw contexts in [2, 10]^M, as the catapult's)."""
     spec = FeatureSpec("quadratic", M)
@@ -74,7 +78,7 @@ def test_update_equals_the_numpy_transcription(p_scale, h_sigma, capped):
     hyper = schema.make_hyper(ridge=1e-4)
     for seed in range(3):
         static, batch, state = _problem(jax.random.key(seed), p_scale=p_scale)
-        new, info = jax.jit(ccmaes.update, static_argnums=0)(static, hyper, state, batch, None)
+        new, info = update(static, hyper, state, batch, None)
         ref, ref_h = _reference(static, batch, state, 1e-4)
         assert float(info.h_sigma) == ref_h == h_sigma
         k = ccmaes.constants(2, 1, 20)
@@ -96,7 +100,7 @@ def test_more_context_dims_and_odd_N_equal_the_transcription(M, N):
     """The cross terms of the baseline, log(M + 1) in d_σ and μ = ⌊N/2⌋ for odd N."""
     hyper = schema.make_hyper(ridge=1e-4)
     static, batch, state = _problem(jax.random.key(11), M=M, N=N)
-    new, info = jax.jit(ccmaes.update, static_argnums=0)(static, hyper, state, batch, None)
+    new, info = update(static, hyper, state, batch, None)
     ref, ref_h = _reference(static, batch, state, 1e-4)
     assert float(info.h_sigma) == ref_h
     for name in ("C", "var", "p_sigma", "p_c"):
@@ -119,10 +123,10 @@ def test_nonfinite_rewards_get_no_weight_and_all_nonfinite_keeps_the_state():
     static, batch, state = _problem(jax.random.key(7))
     h = batch.history
     bad = batch._replace(history=h._replace(r=h.r.at[:3].set(jnp.nan)))
-    new, info = ccmaes.update(static, hyper, state, bad, None)
+    new, info = update(static, hyper, state, bad, None)
     assert not bool(info.update_failed) and np.all(np.isfinite(np.asarray(new.policy.W)))
     allbad = batch._replace(history=h._replace(r=jnp.full_like(h.r, jnp.nan)))
-    kept, info = ccmaes.update(static, hyper, state, allbad, None)
+    kept, info = update(static, hyper, state, allbad, None)
     assert bool(info.update_failed)
     np.testing.assert_array_equal(np.asarray(kept.C), np.asarray(state.C))
 

@@ -46,9 +46,11 @@ def test_upper_boundary_is_the_best_reward():
         np.asarray(jax.vmap(env.reward_fn)(s, a_opt)), env.test_optimum, atol=1e-12
     )
     a = jnp.linspace(-5, 5, 2001)[:, None]
-    for i in range(0, len(s), 10):
-        r = jax.vmap(lambda x, i=i: env.reward_fn(s[i], x))(a)
-        assert float(r.max()) <= env.test_optimum[i] + 1e-12
+    # every tenth test context against the 2001 actions, in one compiled program
+    grid = jax.jit(jax.vmap(lambda c: jax.vmap(lambda x: env.reward_fn(c, x))(a)))
+    r = np.asarray(grid(s[::10]))
+    assert r.shape == (len(s[::10]), 2001)
+    assert np.all(r.max(axis=1) <= np.asarray(env.test_optimum)[::10] + 1e-12)
 
 
 def test_numpy_reference_reward_agrees():
