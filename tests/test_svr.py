@@ -11,6 +11,8 @@ from jcps.core import kernels, svr
 from jcps.core import training_set as acreps
 from jcps.core.kernels import rbf
 
+fit = jax.jit(svr.fit, static_argnames="n_iter")
+
 
 @pytest.mark.parametrize(
     ("n", "M", "gamma", "n_landmarks"),
@@ -34,7 +36,7 @@ def test_matches_sklearn(n, M, gamma, n_landmarks):
     landmarks = kernels.box_grid(n_landmarks, M) if n_landmarks else None
     # The runner's default (ADMM, 50 steps) with landmarks; FISTA needs thousands.
     n_iter = 50 if n_landmarks else 2000
-    model, info = jax.jit(svr.fit, static_argnames="n_iter")(
+    model, info = fit(
         jnp.asarray(s), jnp.asarray(y), jnp.ones(n, bool), gamma, n_iter=n_iter, landmarks=landmarks
     )
     got = np.asarray(svr.predict(model, jnp.asarray(test)))
