@@ -230,12 +230,11 @@ def test_report_statistics_agree_with_an_independent_recomputation(paper_report)
         j = int(np.flatnonzero(arr["epsilon"] == row["epsilon"])[0])
         i = int(np.flatnonzero(arr["episodes"] <= 7500)[-1])
         assert row["chosen_median"] == pytest.approx(float(np.median(arr["test_error"][j, :, i])))
-    # Fig. 5: final means and the paired test.
+    # Fig. 5: final means and the paired test, on the primary data (3,000 runs if there)
     if (PAPER / "catapult_active" / "manifest.json").exists():
-        act = np.load(PAPER / "catapult_active" / "creps+active__ue200.npz")["test_error"][0, :, -1]
-        rr = np.load(PAPER / "catapult_active" / "creps+round_robin__ue200.npz")["test_error"][
-            0, :, -1
-        ]
+        src = _fig5_primary()
+        act = np.load(src / "creps+active__ue200.npz")["test_error"][0, :, -1]
+        rr = np.load(src / "creps+round_robin__ue200.npz")["test_error"][0, :, -1]
         long = next(c for c in rep["claims"] if c["id"] == "fig5_long")
         assert f"active {act.mean():.3f}" in long["statistic"]
         assert f"p = {stats.wilcoxon(act, rr).pvalue:.2g}" in long["test"]
@@ -467,6 +466,12 @@ def test_apply_family_corrects_over_every_tested_row():
     assert rows[3]["tests"] == {} and rows[3]["no_effect"] == "why"
 
 
+def _fig5_primary() -> Path:
+    """Fig. 5's primary folder: the 3,000 runs beside the paper's root where present."""
+    big = PAPER.parent / "power" / "catapult_active_3000"
+    return big if (big / "manifest.json").exists() else PAPER / "catapult_active"
+
+
 @pytest.mark.skipif(not (PAPER / "catapult_active" / "manifest.json").exists(), reason="no results")
 def test_claim_effects_and_corrected_p_agree_with_a_recomputation(paper_report):
     """Fig. 5's long-run row from the raw arrays: the Hodges–Lehmann estimate (brute-force
@@ -478,7 +483,19 @@ def test_claim_effects_and_corrected_p_agree_with_a_recomputation(paper_report):
     d = act.astype(float) - rr[:, -1].astype(float)
     w = np.sort([(d[i] + d[j]) / 2 for i in range(len(d)) for j in range(i, len(d))])
     long = next(c for c in rep["claims"] if c["id"] == "fig5_long")
-    e = long["effect"]
+    src = _fig5_primary()
+    if src != PAPER / "catapult_active":  # the 3,000 runs are primary, the 100 sensitivity
+        big_a = np.load(src / "creps+active__ue200.npz")["test_error"][0, :, -1].astype(float)
+        big_r = np.load(src / "creps+round_robin__ue200.npz")["test_error"][0, :, -1]
+        big_d = big_a - big_r.astype(float)
+        i, j = np.triu_indices(big_d.size)
+        big_w = (big_d[i] + big_d[j]) / 2
+        assert long["effect"]["estimate"] == pytest.approx(float(np.median(big_w)), abs=1e-12)
+        assert long["effect"]["p"] == pytest.approx(stats.wilcoxon(big_a, big_r).pvalue, rel=1e-12)
+        e = long["sensitivity"][-1]
+        assert e["data"] == "catapult_active (100 runs)"
+    else:
+        e = long["effect"]
     assert e["estimate"] == pytest.approx(float(np.median(w)), abs=1e-12)
     p_at = lambda theta: stats.wilcoxon(d - theta, method="approx", correction=True).pvalue  # noqa: E731
     eps = 1e-9
@@ -526,3 +543,55 @@ def test_three_way_verdict_rules():
     assert v.verdict_stall(1, 2, 0.9) == N and v.verdict_stall(3, 0, 0.01) == R
     assert v.verdict_stall(3, 1, 0.2) == P
     assert v.verdict_arm(0, 0) == I and v.verdict_arm(0, 1) == N and v.verdict_arm(3) == R
+
+
+def test_fig5_rows_read_the_scaled_runs_beside_the_root(tmp_path):
+    """With ROOT/../power/catapult_active_3000 (the same experiment at more runs) Fig. 5's
+    rows test those runs (scipy's Wilcoxon on its arrays), the root's own runs kept as
+    sensitivity; "primarily" is one-sided; without the folder, or with ``scaled=False``,
+    the rows stay at the root's runs."""
+    s = np.linspace(2, 10, 51)
+    hill = (s >= 5) & (s <= 7)
+
+    def make(n, seed):
+        base = np.random.default_rng(seed).uniform(0.5, 1.5, (n, 51))
+
+        def context_errors(m, j):
+            rng = np.random.default_rng(seed + (1 if m.endswith("active") else 2))
+            return base + rng.normal(0, 0.2, base.shape) + (0.05 if m.endswith("active") else 0)
+
+        def errors(m, ue, j):
+            return np.repeat(context_errors(m, j).mean(1, keepdims=True), 6, axis=1)
+
+        return errors, context_errors
+
+    root, power = tmp_path / "paper", tmp_path / "power" / "catapult_active_3000"
+    small, big = make(20, 0), make(200, 10)
+    methods = ["creps+round_robin", "creps+active"]
+    write_folder(root / "catapult_active", "catapult", methods, [200], [2.0], small[0],
+                 contexts=s, context_errors=small[1])  # fmt: skip
+    write_folder(power, "catapult", methods, [200], [2.0], big[0], context_errors=big[1])
+    rows = {c["id"]: c for c in report.fig5_claims(root, None)}
+    fa, fr = big[1]("creps+active", 0), big[1]("creps+round_robin", 0)
+    long, hill_row = rows["fig5_long"], rows["fig5_hill"]
+    assert long["n"] == 200 and long["source"].startswith("power/catapult_active_3000")
+    p = stats.wilcoxon(fa.mean(1), fr.mean(1)).pvalue
+    assert long["tests"]["difference"]["p"] == pytest.approx(p, rel=1e-9)
+    gain = (fr[:, hill].mean(1) - fa[:, hill].mean(1)) - (
+        fr[:, ~hill].mean(1) - fa[:, ~hill].mean(1)
+    )
+    p1 = stats.wilcoxon(gain, alternative="greater").pvalue
+    assert hill_row["tests"]["primarily"]["p"] == pytest.approx(p1, rel=1e-9)
+    sens = long["sensitivity"][-1]
+    sa, sr = small[1]("creps+active", 0).mean(1), small[1]("creps+round_robin", 0).mean(1)
+    assert sens["data"] == "catapult_active (20 runs)" and sens["n"] == 20
+    assert sens["p"] == pytest.approx(stats.wilcoxon(sa, sr).pvalue, rel=1e-9)
+    assert "sensitivity, the paper's 20 runs" in long["statistic"]
+    assert "Primary data: the 200 runs" in long["rule"]
+    assert all(c["n"] == 20 for c in report.fig5_claims(root, None, scaled=False))
+    (power / "manifest.json").unlink()
+    own = report.fig5_claims(root, None)
+    assert all(c["n"] == 20 and c["source"] == "catapult_active" for c in own)
+    assert (
+        "Primary data: catapult_active's 20 runs (no power/catapult_active_3000" in own[0]["rule"]
+    )
