@@ -1,5 +1,7 @@
 """Fig. 5's claims, on the catapult with active context selection: ``active_comparison``
-(active against round robin, one results folder) and the three claims of §5."""
+(active against round robin, one results folder) and the three claims of §5, decided on
+the 3,000 runs beside the root where they are there (``scaled_comparison``; the root's
+own runs are then the sensitivity analysis), on the root's own runs otherwise."""
 
 from __future__ import annotations
 
