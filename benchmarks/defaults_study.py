@@ -20,13 +20,23 @@ Then richer features (cubic, Nyström) at the old and the new default ridge
 (``FEATURE_CASES``), and C-REPS's KL bound ε on two of the tasks.
 
 Writes results/bench/defaults_study.json and .png (with the commit and the machine).
+
+``--candidates NAME ...`` measures candidate changes of the defaults against the late
+rise instead (``parse`` names them: ``base``, ``v:nys10``, ``floor:0.01``, ``eps:0.5``,
+``n:400/200``, ``cov:new``, ``A,B``), on ``--tasks`` (the study's and the held-out
+``HELDOUT`` ones), writing ``defaults_candidates.json``. The value-baseline and Σ-floor
+candidates change the REPS step every variant shares (``jcps.methods.creps.
+reps_update``): a replica of that step with the change is patched in for the duration
+of one compile, so the library itself is not edited.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import jax
@@ -34,29 +44,37 @@ import jax.numpy as jnp
 import numpy as np
 
 from jcps import envs
+from jcps.core import features, policy
+from jcps.core import reps_dual as dual
 from jcps.core.features import FeatureSpec
 from jcps.engine import runner, schema
 from jcps.envs.base import Env
 from jcps.experiment import provenance
+from jcps.methods import creps
 
 RIDGES = (1e-4, 1e-6, 1e-8, 1e-10)
 OUT = Path("results/bench")
 
 
-def target_task(name: str, target) -> Env:
-    """A task whose reward is −‖θ − θ*(s)‖² on s ∈ [−1, 1] (the optimum is 0)."""
-    test = np.linspace(-1, 1, 21)[:, None]
-    n = len(target(jnp.zeros(1)))
+def _grid(n: int, m: int) -> np.ndarray:
+    axes = np.meshgrid(*([np.linspace(-1, 1, n)] * m), indexing="ij")
+    return np.stack([a.ravel() for a in axes], axis=1)
+
+
+def target_task(name: str, target, n_dims: int = 1, scale: float = 1.0) -> Env:
+    """Reward −scale · ‖θ − θ*(s)‖² on s ∈ [−1, 1]^n_dims (optimum 0)."""
+    test = _grid(21 if n_dims == 1 else 7, n_dims)
+    n = len(target(jnp.zeros(n_dims)))
     return Env(
         name=name,
-        context_low=np.array([-1.0]),
-        context_high=np.array([1.0]),
+        context_low=np.full(n_dims, -1.0),
+        context_high=np.full(n_dims, 1.0),
         action_low=np.full(n, -5.0),
         action_high=np.full(n, 5.0),
         initial_mean=np.zeros(n),
         test_contexts=test,
         test_optimum=np.zeros(len(test)),
-        reward_fn=lambda s, a: -jnp.sum((a - target(s)) ** 2),
+        reward_fn=lambda s, a: -scale * jnp.sum((a - target(s)) ** 2),
     )
 
 
@@ -121,6 +139,164 @@ FEATURE_CASES = (
 EPSILONS = (0.5, 1.0, 2.0)
 
 
+def heldout_tasks() -> dict[str, Env]:
+    """User-style tasks the defaults study does not contain."""
+    return {
+        # smooth, exactly representable by quadratic features, 2-D contexts
+        "cross2d": target_task(
+            "cross2d", lambda s: jnp.stack([s[0] * s[1], 0.5 * s[0] ** 2 - s[1]]), n_dims=2
+        ),
+        # feature-limited, reward scale 1e3
+        "tanh1e3": target_task(
+            "tanh1e3", lambda s: jnp.stack([jnp.tanh(3 * s[0]), 0.3 * s[0] ** 3]), scale=1e3
+        ),
+        # discontinuous optimum (a step)
+        "step": target_task(
+            "step", lambda s: jnp.stack([jnp.where(s[0] > 0.3, 1.0, -0.5), jnp.abs(s[0])])
+        ),
+    }
+
+
+_CFG: dict = {}  # the candidate that the patched REPS step reads at trace time
+
+
+def _patched_reps_update(static, hyper, old, batch, idx, mask):
+    """``creps.reps_update`` with the candidate's V features and Σ floor."""
+    h = batch.history
+    s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
+    mask = mask & jnp.isfinite(r_t)
+    r_t = jnp.where(mask, r_t, 0.0)
+    phi_t = jax.vmap(lambda s: features.apply(static.features, batch.feature_params, s))(s_t)
+    phi_v = phi_t
+    if _CFG.get("v") is not None:
+        spec = _CFG["v"]
+        params = features.init(spec, jax.random.key(0), s_t.dtype)
+        phi_v = jax.vmap(lambda s: features.apply(spec, params, s))(s_t)
+        if _CFG.get("union"):  # the policy's features and the extra ones (one constant)
+            phi_v = jnp.concatenate([phi_t, phi_v[:, 1:]], axis=1)
+    c = hyper.creps
+    sol, info = dual.solve_dual(
+        r_t, phi_v, mask, c.epsilon, c.eta_min, static.creps.dual_iters, static.creps.eta_floor
+    )
+    p = hyper.policy
+    fitted = policy.fit(
+        phi_t, theta_t, sol.d, old, p.ridge, static.policy.covariance_mean, p.ridge_constant
+    )
+    if _CFG.get("floor"):
+        lam, vec = jnp.linalg.eigh(fitted.Sigma)
+        lam = jnp.maximum(lam, _CFG["floor"] * p.sigma0**2)
+        fitted = fitted._replace(Sigma=(vec * lam) @ vec.T)
+    ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(jnp.isfinite(jnp.linalg.cholesky(fitted.Sigma)))
+    new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, old)
+    return new, creps.Info(
+        eta=sol.eta,
+        kl=info.kl,
+        dual_residual=info.residual,
+        dual_iters=info.n_iter,
+        update_failed=~ok,
+        ess=1.0 / jnp.sum(sol.d**2),
+        trace_sigma=jnp.trace(new.Sigma),
+    )
+
+
+@contextmanager
+def _candidate(cfg: dict):
+    original = creps.reps_update
+    _CFG.clear()
+    _CFG.update(cfg)
+    if cfg.get("v") is not None or cfg.get("floor"):
+        creps.reps_update = _patched_reps_update
+    try:
+        yield
+    finally:
+        creps.reps_update = original
+        _CFG.clear()
+
+
+def parse(name: str, n_dims: int) -> tuple[dict, dict, dict]:
+    """A candidate's (patch config, static settings, traced values); ``a,b``: both."""
+    if "," in name:
+        parts = [parse(part, n_dims) for part in name.split(",")]
+        return tuple({k: v for p in parts for k, v in p[i].items()} for i in range(3))
+    kind, _, arg = name.partition(":")
+    if kind == "base":
+        return {}, {}, {}
+    if kind == "v":
+        spec = {
+            "cubic": FeatureSpec("cubic", n_dims),
+            "nys10": FeatureSpec("nystroem", n_dims, n_components=10, gamma=10.0),
+            "nys20": FeatureSpec("nystroem", n_dims, n_components=20, gamma=10.0),
+        }[arg.removeprefix("q+")]
+        return {"v": spec, "union": arg.startswith("q+")}, {}, {}
+    if kind == "floor":
+        return {"floor": float(arg)}, {}, {}
+    if kind == "eps":
+        return {}, {}, {"epsilon": float(arg)}
+    if kind == "n":
+        n, u = arg.split("/")
+        return {}, {"n_samples_per_update": int(n), "update_every": int(u)}, {}
+    if kind == "cov":
+        return {}, {"covariance_mean": arg}, {}
+    raise ValueError(f"unknown candidate {name!r}")
+
+
+def candidate_curve(env: Env, method: str, name: str, n_runs: int, episodes: int, base_every: int):
+    """Median test error per update over ``n_runs`` seeds for one candidate."""
+    cfg, settings, values = parse(name, env.n_context_dims)
+    every = settings.pop("update_every", base_every)
+    spec = FeatureSpec("quadratic", env.n_context_dims)
+    static = schema.make_static(spec, n_updates=episodes // every, update_every=every,
+                                method=method, svr_max_samples=2000, **settings)  # fmt: skip
+    hyper = schema.make_hyper(**values)
+    with _candidate(cfg):
+        run = runner.make_run(static, env)
+        sweep = jax.jit(jax.vmap(run, in_axes=(None, 0)))
+        _, metrics = sweep(hyper, jax.random.split(jax.random.key(0), n_runs))
+        err = np.asarray(metrics.test_error)
+    return np.median(err, axis=0), every
+
+
+def run_candidates(args) -> int:
+    """``--candidates``: per (task, method, candidate) best → final of the median test
+    error over ``--runs`` seeds and ``--updates`` · ``--update-every`` episodes."""
+    all_tasks = tasks() | heldout_tasks()
+    rows, episodes = [], args.updates * args.update_every
+    for task, method, name in itertools.product(args.tasks, args.methods, args.candidates):
+        t0 = time.perf_counter()
+        med, every = candidate_curve(all_tasks[task], method, name, args.runs, episodes,
+                                     args.update_every)  # fmt: skip
+        best, final = float(med.min()), float(med[-1])
+        row = dict(
+            task=task,
+            method=method,
+            candidate=name,
+            update_every=every,
+            best=best,
+            final=final,
+            ratio=final / max(best, 1e-30),
+            median_curve=med.tolist(),
+        )
+        rows.append(row)
+        took = time.perf_counter() - t0
+        print(f"{task:10s} {method:7s} {name:12s} best {row['best']:.3g} → final "
+              f"{row['final']:.3g} (x{row['ratio']:.2f}) [{took:.0f} s]", flush=True)  # fmt: skip
+    out = {"runs": args.runs, "episodes": episodes, "rows": rows, "provenance": _provenance()}
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "defaults_candidates.json").write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {folder / 'defaults_candidates.json'}")
+    return 0
+
+
+def _provenance() -> dict:
+    return {
+        "git": provenance.git_provenance(),
+        "cpu": provenance.host_cpu(),
+        "versions": provenance.package_versions(),
+        "device": str(jax.devices()[0].device_kind),
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.defaults_study")
     parser.add_argument("--runs", type=int, default=20)
@@ -128,7 +304,11 @@ def main(argv=None) -> int:
     parser.add_argument("--update-every", type=int, default=100)
     parser.add_argument("--methods", nargs="*", default=["creps", "acreps"])
     parser.add_argument("--out", default=str(OUT))
+    parser.add_argument("--candidates", nargs="*", help="compare these candidates instead")
+    parser.add_argument("--tasks", nargs="*", default=["sine", "catapult", "quadratic"])
     args = parser.parse_args(argv)
+    if args.candidates:
+        return run_candidates(args)
     out = {"ridges": list(RIDGES), "runs": args.runs, "updates": args.updates,
            "update_every": args.update_every, "tasks": {}}  # fmt: skip
     all_tasks = tasks()
@@ -155,12 +335,7 @@ def main(argv=None) -> int:
                      name="epsilon", values=EPSILONS)  # fmt: skip
         out["epsilon"][f"{name} creps"] = _rows(EPSILONS, med)
         _print(f"{name} creps", "ε", out["epsilon"][f"{name} creps"], t0)
-    out["provenance"] = {
-        "git": provenance.git_provenance(),
-        "cpu": provenance.host_cpu(),
-        "versions": provenance.package_versions(),
-        "device": str(jax.devices()[0].device_kind),
-    }
+    out["provenance"] = _provenance()
     folder = Path(args.out)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "defaults_study.json").write_text(json.dumps(out, indent=1) + "\n")
