@@ -21,7 +21,8 @@ $(STAMP): pyproject.toml
 
 # make test: lint and every test but the slow tier (pytest -m slow: learning runs,
 # process boundaries, oracle recomputations); make test-slow: that tier; make test-all:
-# both in one pytest run. CI (.ci/run) runs make test and make test-slow.
+# both in one pytest run. CI (.ci/run) runs make test and make test-slow. PYTEST_ARGS
+# passes options to pytest, e.g. make test PYTEST_ARGS=--durations=50.
 PYTEST := JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 test: $(STAMP)
