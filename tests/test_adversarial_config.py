@@ -285,7 +285,7 @@ def test_the_estimate_is_within_a_small_factor_of_xlas_plan(tmp_path):
     lay = sweep._layout(exp, 1)
     chunks = sweep._inputs(exp, lay, NamedSharding(mesh, PartitionSpec("runs")))
     sw = sweep.switches(exp, "cpu")
-    _, compiled, _ = sweep._compiler(exp, env, sw, chunks[0], mesh, 1)("acreps", 50)
+    _, compiled, _ = sweep._compiler(exp, env, sw, chunks[0], mesh, 1, None)("acreps", 50, "x")
     m = compiled.memory_analysis()
     xla = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
     ratio = config.planned_memory(exp, "acreps", 50).device_bytes / xla
@@ -543,7 +543,9 @@ def test_help_documents_set_and_seed():
 def test_a_finished_sweep_resumed_prints_one_progress_line(tmp_path, capsys, monkeypatch):
     exp = config.load(write(tmp_path, BASE))
     monkeypatch.setattr(sweep._Sweep, "write_folder", lambda self, progress: None)
-    done = sweep._Sweep(exp, None, tmp_path, {}, [], [], [], sweep._layout(exp, 1), [], 2)
+    done = sweep._Sweep(
+        exp, None, tmp_path, {}, [], [], [], sweep._layout(exp, 1), [], 2, None, None
+    )
     assert done.finish(progress=True) == tmp_path
     err = capsys.readouterr().err
     assert err.count("tiny") == 1 and "2/2 configurations already in" in err
