@@ -213,6 +213,7 @@ def test_the_replicate_says_whether_its_arrays_are_the_experiments():
 
 
 @pytest.mark.skipif(not (PAPER / "catapult" / "manifest.json").exists(), reason="no results")
+@pytest.mark.slow  # the whole paper report from the stored arrays (about 2 min)
 def test_report_statistics_agree_with_an_independent_recomputation(paper_report):
     rep = paper_report
     # Fig. 3(b), final episode: SciPy on the raw arrays, cell by cell.
@@ -243,6 +244,7 @@ def test_report_statistics_agree_with_an_independent_recomputation(paper_report)
 @pytest.mark.skipif(
     not (PAPER / "catapult_continuous" / "manifest.json").exists(), reason="no results"
 )
+@pytest.mark.slow  # the whole paper report from the stored arrays (about 2 min)
 def test_the_outlook_sections_agree_with_a_recomputation(paper_report):
     """Issue 20's paired test and issue 19's cell marks, from the raw arrays."""
     rep = paper_report
@@ -473,6 +475,7 @@ def _fig5_primary() -> Path:
 
 
 @pytest.mark.skipif(not (PAPER / "catapult_active" / "manifest.json").exists(), reason="no results")
+@pytest.mark.slow  # the whole paper report from the stored arrays (about 2 min)
 def test_claim_effects_and_corrected_p_agree_with_a_recomputation(paper_report):
     """Fig. 5's long-run row from the raw arrays: the Hodges–Lehmann estimate (brute-force
     Walsh averages), its interval (where SciPy's signed-rank test of d − θ crosses
