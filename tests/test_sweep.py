@@ -560,3 +560,21 @@ def test_host_cpu_names_x86_and_arm_processors(monkeypatch, tmp_path):
         )
         assert sweep.host_cpu().endswith(expected)
         monkeypatch.setattr(builtins, "open", real_open)
+
+
+def test_verify_resolves_each_configurations_own_commit():
+    """A device sweep's entries name the dirty recorded commit; once the record is
+    resolved they name the clean commit that ran, keeping what they said."""
+    from jcps.experiment import hashing
+
+    recorded = {"commit": "a" * 40, "dirty": True}
+    manifest = {
+        "git": {"commit": "b" * 40, "dirty": False, "recorded": recorded},
+        "git_commit": "b" * 40,
+        "configurations": {"x.npz": {"git_commit": "a" * 40 + "-dirty"},
+                           "y.npz": {"git_commit": "c" * 40}},
+    }  # fmt: skip
+    hashing._resolve_entries(manifest)
+    assert manifest["configurations"]["x.npz"]["git_commit"] == "b" * 40
+    assert manifest["configurations"]["x.npz"]["git_commit_recorded"] == "a" * 40 + "-dirty"
+    assert manifest["configurations"]["y.npz"] == {"git_commit": "c" * 40}  # another sweep's

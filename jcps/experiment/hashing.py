@@ -205,5 +205,20 @@ def verify_numerics(exp: config.Experiment, out: str | Path) -> dict[str, bool]:
     manifest["git"] = resolved_git(manifest.get("git", {}))
     if "commit" in manifest["git"]:
         manifest["git_commit"] = git_commit(manifest["git"])
+    _resolve_entries(manifest)
     results.save_json(out / "manifest.json", manifest)
     return found
+
+
+def _resolve_entries(manifest: dict) -> None:
+    """Each configuration's own ``git_commit`` (where its file was computed) follows
+    the resolved record: an entry written by the recorded dirty tree names the clean
+    commit that ran, and keeps what it said under ``git_commit_recorded``."""
+    recorded = manifest["git"].get("recorded")
+    if not recorded:
+        return
+    dirty = git_commit(recorded)
+    for entry in manifest.get("configurations", {}).values():
+        if entry.get("git_commit") == dirty:
+            entry["git_commit_recorded"] = dirty
+            entry["git_commit"] = manifest["git_commit"]
