@@ -134,7 +134,8 @@ def test_a_changed_default_is_hashed_where_a_file_leaves_it_to_the_default(tmp_p
         path = tmp_path / f"{name}.toml"
         path.write_text(base.replace("[hyper]\n", "[hyper]\n" + hyper))
         files[name] = config.load(path)
-    relative = {"eta_floor": "relative"}  # a setting added since, at its new default
+    # settings added since, at their new defaults
+    relative = {"eta_floor": "relative", "value_features": "policy+nystroem"}
     assert hashing.changed_defaults(files["none"]) == {"ridge": 1e-10} | relative
     assert hashing.changed_defaults(files["old"]) == hashing.changed_defaults(files["new"])
     assert hashing.changed_defaults(files["new"]) == relative

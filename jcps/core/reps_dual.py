@@ -62,11 +62,19 @@ class CrepsSettings:
     # η_min: "relative" to the rewards' spread where that is below η_min / 1e-2 (rewards
     # × c learn alike for any c), or "absolute" (the paper's: η ≥ η_min in reward units)
     eta_floor: str = "relative"
+    # The value baseline V(s) = νᵀφ_V(s) of the dual: on the policy's features ("policy",
+    # the paper's) or on those plus VALUE_NYSTROEM's ("policy+nystroem": a baseline
+    # that can follow a reward the policy's features cannot; docs/algorithms.md §2)
+    value_features: str = "policy+nystroem"
 
     def __post_init__(self):
         positive_ints(self, "", ("dual_iters",))
         if self.eta_floor not in ETA_FLOORS:
             raise ValueError(f"eta_floor must be one of {ETA_FLOORS}, got {self.eta_floor!r}")
+        if self.value_features not in VALUE_FEATURES:
+            raise ValueError(
+                f"value_features must be one of {VALUE_FEATURES}, got {self.value_features!r}"
+            )
 
 
 PARAMS = Params(
@@ -92,6 +100,10 @@ DAMPING = (0.0, 1e-2)
 # (docs/algorithms.md §2).
 ETA_FLOOR_MAX = 1e-2
 ETA_FLOORS = ("relative", "absolute")
+VALUE_FEATURES = ("policy+nystroem", "policy")
+# The extra value-baseline features of "policy+nystroem": Nyström features with this many
+# components and RBF width γ on normalised contexts (landmarks from key 0 where M > 1)
+VALUE_NYSTROEM = {"n_components": 10, "gamma": 10.0}
 
 
 class DualSolution(NamedTuple):

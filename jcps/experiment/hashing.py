@@ -45,6 +45,7 @@ HASHED_DEFAULTS = {
 # that an experiment file that pins the old behaviour keeps its stored hashes.
 NEW_SETTINGS = {
     "eta_floor": "absolute",  # the C-REPS dual's η_min, in reward units (the paper's)
+    "value_features": "policy",  # the dual's value baseline on the policy's features
 }
 
 

@@ -67,6 +67,21 @@ def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tup
     return State(pol), info
 
 
+def value_features(
+    static: Static, s_t: Float[Array, "n M"], phi_t: Float[Array, "n F"]
+) -> Float[Array, "n G"]:
+    """φ_V, the features of the dual's value baseline V(s) = νᵀφ_V(s) (docs/algorithms.md
+    §2): the policy's ``phi_t``, and with ``value_features = "policy+nystroem"`` beside
+    them the Nyström features of ``reps_dual.VALUE_NYSTROEM`` without their constant
+    (unless the policy's features are Nyström features already)."""
+    if static.creps.value_features == "policy" or static.features.name == "nystroem":
+        return phi_t
+    spec = features.FeatureSpec("nystroem", static.features.n_context_dims, **creps.VALUE_NYSTROEM)
+    params = features.init(spec, jax.random.key(0), s_t.dtype)
+    extra = jax.vmap(lambda s: features.apply(spec, params, s))(s_t)
+    return jnp.concatenate([phi_t, extra[:, 1:]], axis=1)
+
+
 def reps_update(
     static: Static,
     hyper: Hyper,
@@ -86,7 +101,13 @@ def reps_update(
     phi_t = jax.vmap(lambda s: features.apply(static.features, batch.feature_params, s))(s_t)
     c = hyper.creps
     sol, info = creps.solve_dual(
-        r_t, phi_t, mask, c.epsilon, c.eta_min, static.creps.dual_iters, static.creps.eta_floor
+        r_t,
+        value_features(static, s_t, phi_t),
+        mask,
+        c.epsilon,
+        c.eta_min,
+        static.creps.dual_iters,
+        static.creps.eta_floor,
     )
     p = hyper.policy
     fitted = policy.fit(
