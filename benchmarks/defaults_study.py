@@ -21,13 +21,11 @@ Then richer features (cubic, Nyström) at the old and the new default ridge
 
 Writes results/bench/defaults_study.json and .png (with the commit and the machine).
 
-``--candidates NAME ...`` measures candidate changes of the defaults against the late
-rise instead (``parse`` names them: ``base``, ``v:nys10``, ``floor:0.01``, ``eps:0.5``,
-``n:400/200``, ``cov:new``, ``A,B``), on ``--tasks`` (the study's and the held-out
-``HELDOUT`` ones), writing ``defaults_candidates.json``. The value-baseline and Σ-floor
-candidates change the REPS step every variant shares (``jcps.methods.creps.
-reps_update``): a replica of that step with the change is patched in for the duration
-of one compile, so the library itself is not edited.
+``--candidates NAME ...`` measures candidate settings against the late rise instead
+(``parse`` names them: ``base`` (today's defaults), ``vf:policy`` (the value baseline
+on the policy's features alone, the default before), ``eps:0.5``, ``n:400/200``,
+``cov:new``, ``A,B``), on ``--tasks`` (the study's and the held-out ones of
+``heldout_tasks``), writing ``defaults_candidates.json``.
 """
 
 from __future__ import annotations
@@ -36,7 +34,6 @@ import argparse
 import itertools
 import json
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import jax
@@ -44,13 +41,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jcps import envs
-from jcps.core import features, policy
-from jcps.core import reps_dual as dual
 from jcps.core.features import FeatureSpec
 from jcps.engine import runner, schema
 from jcps.envs.base import Env
 from jcps.experiment import provenance
-from jcps.methods import creps
 
 RIDGES = (1e-4, 1e-6, 1e-8, 1e-10)
 OUT = Path("results/bench")
@@ -61,10 +55,12 @@ def _grid(n: int, m: int) -> np.ndarray:
     return np.stack([a.ravel() for a in axes], axis=1)
 
 
-def target_task(name: str, target, n_dims: int = 1, scale: float = 1.0) -> Env:
-    """Reward −scale · ‖θ − θ*(s)‖² on s ∈ [−1, 1]^n_dims (optimum 0)."""
+def target_task(name: str, target, n_dims: int = 1, scale: float = 1.0, weights=None) -> Env:
+    """Reward −scale · Σ_k w_k (θ_k − θ*_k(s))² on s ∈ [−1, 1]^n_dims (optimum 0; w = 1
+    unless ``weights``)."""
     test = _grid(21 if n_dims == 1 else 7, n_dims)
     n = len(target(jnp.zeros(n_dims)))
+    w = jnp.ones(n) if weights is None else jnp.asarray(weights)
     return Env(
         name=name,
         context_low=np.full(n_dims, -1.0),
@@ -74,7 +70,7 @@ def target_task(name: str, target, n_dims: int = 1, scale: float = 1.0) -> Env:
         initial_mean=np.zeros(n),
         test_contexts=test,
         test_optimum=np.zeros(len(test)),
-        reward_fn=lambda s, a: -scale * jnp.sum((a - target(s)) ** 2),
+        reward_fn=lambda s, a: -scale * jnp.sum(w * (a - target(s)) ** 2),
     )
 
 
@@ -154,105 +150,70 @@ def heldout_tasks() -> dict[str, Env]:
         "step": target_task(
             "step", lambda s: jnp.stack([jnp.where(s[0] > 0.3, 1.0, -0.5), jnp.abs(s[0])])
         ),
+        # added after value_features was chosen: 3-D contexts, a smooth optimum that is
+        # no polynomial
+        "gauss3d": target_task(
+            "gauss3d",
+            lambda s: jnp.stack(
+                [jnp.exp(-jnp.sum(s**2)), s[0] * s[1] - s[2], jnp.sin(s[0] + s[2]), s[1] ** 2 / 2]
+            ),
+            n_dims=3,
+        ),
+        # added after value_features was chosen: five parameters, reward weights over two
+        # decades (an ill-conditioned bowl)
+        "aniso5": target_task(
+            "aniso5",
+            lambda s: jnp.stack(
+                [s[0], jnp.cos(2 * s[0]), s[0] ** 3, 0.2 * jnp.sin(4 * s[0]), -(s[0] ** 2)]
+            ),
+            weights=[1.0, 10.0, 0.1, 3.0, 1.0],
+        ),
     }
 
 
-_CFG: dict = {}  # the candidate that the patched REPS step reads at trace time
+# Candidates measured in earlier batches of defaults_candidates.json that are no longer
+# settings: their rows name the commit whose code ran them.
+RETIRED = {
+    "v": "the value baseline's features are the setting value_features now (vf:policy, "
+    "vf:policy+nystroem); v:cubic, v:nys10 and v:nys20 ran at the commits their batches name",
+    "floor": "the Σ floor was not adopted (docs/tuning.md); it ran at the commits its batches name",
+}
 
 
-def _patched_reps_update(static, hyper, old, batch, idx, mask):
-    """``creps.reps_update`` with the candidate's V features and Σ floor."""
-    h = batch.history
-    s_t, theta_t, r_t = h.s[idx], h.theta[idx], h.r[idx]
-    mask = mask & jnp.isfinite(r_t)
-    r_t = jnp.where(mask, r_t, 0.0)
-    phi_t = jax.vmap(lambda s: features.apply(static.features, batch.feature_params, s))(s_t)
-    phi_v = phi_t
-    if _CFG.get("v") is not None:
-        spec = _CFG["v"]
-        params = features.init(spec, jax.random.key(0), s_t.dtype)
-        phi_v = jax.vmap(lambda s: features.apply(spec, params, s))(s_t)
-        if _CFG.get("union"):  # the policy's features and the extra ones (one constant)
-            phi_v = jnp.concatenate([phi_t, phi_v[:, 1:]], axis=1)
-    c = hyper.creps
-    sol, info = dual.solve_dual(
-        r_t, phi_v, mask, c.epsilon, c.eta_min, static.creps.dual_iters, static.creps.eta_floor
-    )
-    p = hyper.policy
-    fitted = policy.fit(
-        phi_t, theta_t, sol.d, old, p.ridge, static.policy.covariance_mean, p.ridge_constant
-    )
-    if _CFG.get("floor"):
-        lam, vec = jnp.linalg.eigh(fitted.Sigma)
-        lam = jnp.maximum(lam, _CFG["floor"] * p.sigma0**2)
-        fitted = fitted._replace(Sigma=(vec * lam) @ vec.T)
-    ok = jnp.all(jnp.isfinite(fitted.W)) & jnp.all(jnp.isfinite(jnp.linalg.cholesky(fitted.Sigma)))
-    new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), fitted, old)
-    return new, creps.Info(
-        eta=sol.eta,
-        kl=info.kl,
-        dual_residual=info.residual,
-        dual_iters=info.n_iter,
-        update_failed=~ok,
-        ess=1.0 / jnp.sum(sol.d**2),
-        trace_sigma=jnp.trace(new.Sigma),
-    )
-
-
-@contextmanager
-def _candidate(cfg: dict):
-    original = creps.reps_update
-    _CFG.clear()
-    _CFG.update(cfg)
-    if cfg.get("v") is not None or cfg.get("floor"):
-        creps.reps_update = _patched_reps_update
-    try:
-        yield
-    finally:
-        creps.reps_update = original
-        _CFG.clear()
-
-
-def parse(name: str, n_dims: int) -> tuple[dict, dict, dict]:
-    """A candidate's (patch config, static settings, traced values); ``a,b``: both."""
+def parse(name: str) -> tuple[dict, dict]:
+    """A candidate's (static settings, traced values); ``a,b``: both."""
     if "," in name:
-        parts = [parse(part, n_dims) for part in name.split(",")]
-        return tuple({k: v for p in parts for k, v in p[i].items()} for i in range(3))
+        parts = [parse(part) for part in name.split(",")]
+        return tuple({k: v for p in parts for k, v in p[i].items()} for i in range(2))
     kind, _, arg = name.partition(":")
-    if kind == "base":
-        return {}, {}, {}
-    if kind == "v":
-        spec = {
-            "cubic": FeatureSpec("cubic", n_dims),
-            "nys10": FeatureSpec("nystroem", n_dims, n_components=10, gamma=10.0),
-            "nys20": FeatureSpec("nystroem", n_dims, n_components=20, gamma=10.0),
-        }[arg.removeprefix("q+")]
-        return {"v": spec, "union": arg.startswith("q+")}, {}, {}
-    if kind == "floor":
-        return {"floor": float(arg)}, {}, {}
+    if kind == "base":  # every setting at today's default
+        return {}, {}
+    if kind == "vf":
+        return {"value_features": arg}, {}
     if kind == "eps":
-        return {}, {}, {"epsilon": float(arg)}
+        return {}, {"epsilon": float(arg)}
     if kind == "n":
         n, u = arg.split("/")
-        return {}, {"n_samples_per_update": int(n), "update_every": int(u)}, {}
+        return {"n_samples_per_update": int(n), "update_every": int(u)}, {}
     if kind == "cov":
-        return {}, {"covariance_mean": arg}, {}
+        return {"covariance_mean": arg}, {}
+    if kind in RETIRED:
+        raise ValueError(f"candidate {name!r}: {RETIRED[kind]}")
     raise ValueError(f"unknown candidate {name!r}")
 
 
 def candidate_curve(env: Env, method: str, name: str, n_runs: int, episodes: int, base_every: int):
     """Median test error per update over ``n_runs`` seeds for one candidate."""
-    cfg, settings, values = parse(name, env.n_context_dims)
+    settings, values = parse(name)
     every = settings.pop("update_every", base_every)
     spec = FeatureSpec("quadratic", env.n_context_dims)
     static = schema.make_static(spec, n_updates=episodes // every, update_every=every,
                                 method=method, svr_max_samples=2000, **settings)  # fmt: skip
     hyper = schema.make_hyper(**values)
-    with _candidate(cfg):
-        run = runner.make_run(static, env)
-        sweep = jax.jit(jax.vmap(run, in_axes=(None, 0)))
-        _, metrics = sweep(hyper, jax.random.split(jax.random.key(0), n_runs))
-        err = np.asarray(metrics.test_error)
+    run = runner.make_run(static, env)
+    sweep = jax.jit(jax.vmap(run, in_axes=(None, 0)))
+    _, metrics = sweep(hyper, jax.random.split(jax.random.key(0), n_runs))
+    err = np.asarray(metrics.test_error)
     return np.median(err, axis=0), every
 
 
