@@ -245,8 +245,38 @@ def run_candidates(args) -> int:
     folder = Path(args.out)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "defaults_candidates.json").write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {folder / 'defaults_candidates.json'}")
+    _candidates_figure(out, folder / "defaults_candidates.png")
+    print(f"wrote {folder / 'defaults_candidates.json'} and defaults_candidates.png")
     return 0
+
+
+def _candidates_figure(out: dict, path: Path) -> None:
+    """Median test error per update, one panel per task (columns) and method (rows), one
+    line per candidate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = out["rows"]
+    names = list(dict.fromkeys(r["task"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    size = (2.4 * len(names), 2.2 * len(methods))
+    fig, axes = plt.subplots(len(methods), len(names), figsize=size, squeeze=False)
+    for r in rows:
+        ax = axes[methods.index(r["method"]), names.index(r["task"])]
+        episodes = np.arange(len(r["median_curve"])) * r["update_every"]
+        label = {"base": "defaults", "vf:policy": "value_features = policy"}.get(r["candidate"])
+        ax.semilogy(episodes, r["median_curve"], label=label or r["candidate"], lw=1.1)
+        ax.set_title(f"{r['task']}, {r['method']}", fontsize=8)
+        ax.tick_params(which="both", labelsize=6)
+    for ax in axes[-1]:
+        ax.set_xlabel("episodes", fontsize=7)
+    axes[0, 0].set_ylabel("median test error", fontsize=7)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(f"candidate defaults: median over {out['runs']} runs", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
 
 
 def _provenance() -> dict:
