@@ -53,7 +53,8 @@ def _check_update(value_features: str) -> float:
     batch, state, s, r = _batch(static)
     phi = np.c_[np.ones_like(s), s, s**2]
     phi_v = phi if value_features == "policy" else np.c_[phi, nystroem_np(s)]
-    got = creps.value_features(static, jnp.asarray(s[:, None]), jnp.asarray(phi))
+    mask = jnp.ones(len(s), bool)
+    got = creps.value_features(static, jnp.asarray(s[:, None]), jnp.asarray(phi), mask, 1.0)
     np.testing.assert_allclose(np.asarray(got), phi_v, atol=1e-10)
 
     _, info = jax.jit(creps.update, static_argnums=0)(
@@ -82,7 +83,33 @@ def test_nystroem_policy_features_are_not_doubled():
     spec = FeatureSpec("nystroem", 1, n_components=10, gamma=10.0)
     static = schema.make_static(spec, n_updates=1, update_every=200)
     phi = jnp.ones((5, 11))
-    assert creps.value_features(static, jnp.zeros((5, 1)), phi) is phi
+    assert creps.value_features(static, jnp.zeros((5, 1)), phi, jnp.ones(5, bool), 1.0) is phi
+
+
+def test_too_few_samples_for_epsilon_drop_the_extra_features():
+    """13 value features' moments leave 50 samples room for a KL of about 1.6: at ε = 2
+    the dual would not converge, so the extra columns are zero there, and the update
+    is the one on the policy's features."""
+    static = schema.make_static(FeatureSpec("quadratic", 1), n_updates=1, update_every=50)
+    policy_only = schema.make_static(FeatureSpec("quadratic", 1), n_updates=1, update_every=50,
+                                     value_features="policy")  # fmt: skip
+    batch, state, s, _ = _batch(static, n=50)
+    phi = jnp.asarray(np.c_[np.ones_like(s), s, s**2])
+    mask = jnp.ones(50, bool)
+    for epsilon, used in ((0.5, True), (2.0, False)):
+        phi_v = np.asarray(
+            creps.value_features(static, jnp.asarray(s[:, None]), phi, mask, epsilon)
+        )
+        assert phi_v.shape == (50, 13) and np.any(phi_v[:, 3:] != 0) == used
+        # 50 · (0.5 + 0.5 → e¹) ≥ 13 · e: enough; masking 35 samples leaves too few
+        few = mask.at[:35].set(False)
+        phi_few = creps.value_features(static, jnp.asarray(s[:, None]), phi, few, epsilon)
+        assert not np.any(np.asarray(phi_few)[:, 3:])
+    hyper = schema.make_hyper(epsilon=2.0)
+    _, info = creps.update(static, hyper, state, batch, None)
+    _, ref = creps.update(policy_only, hyper, state, batch, None)
+    assert float(info.dual_residual) < 1e-6 and float(info.kl) == pytest.approx(2.0, abs=1e-6)
+    assert float(info.eta) == pytest.approx(float(ref.eta), rel=1e-9)
 
 
 def test_a_wrong_value_names_the_choices():

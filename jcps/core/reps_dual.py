@@ -104,6 +104,11 @@ VALUE_FEATURES = ("policy+nystroem", "policy")
 # The extra value-baseline features of "policy+nystroem": Nyström features with this many
 # components and RBF width γ on normalised contexts (landmarks from key 0 where M > 1)
 VALUE_NYSTROEM = {"n_components": 10, "gamma": 10.0}
+# G features' moments leave n samples room for a KL of about log(n / G) + 0.3: beyond
+# it the dual's optimum is the largest reward inside those moments, η falls without
+# converging. "policy+nystroem" uses its extra features only where
+# n ≥ G · exp(ε + VALUE_MARGIN) (docs/algorithms.md §2).
+VALUE_MARGIN = 0.5
 
 
 class DualSolution(NamedTuple):

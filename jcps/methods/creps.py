@@ -68,18 +68,28 @@ def update(static: Static, hyper: Hyper, state: State, batch: Batch, key) -> tup
 
 
 def value_features(
-    static: Static, s_t: Float[Array, "n M"], phi_t: Float[Array, "n F"]
+    static: Static,
+    s_t: Float[Array, "n M"],
+    phi_t: Float[Array, "n F"],
+    mask: Bool[Array, " n"],
+    epsilon: Float[Array, ""],
 ) -> Float[Array, "n G"]:
     """φ_V, the features of the dual's value baseline V(s) = νᵀφ_V(s) (docs/algorithms.md
     §2): the policy's ``phi_t``, and with ``value_features = "policy+nystroem"`` beside
     them the Nyström features of ``reps_dual.VALUE_NYSTROEM`` without their constant
-    (unless the policy's features are Nyström features already)."""
+    (unless the policy's features are Nyström features already). The extra columns are
+    zero (so the dual drops them) where the training set has too few samples for ε:
+    fewer than G · exp(ε + VALUE_MARGIN) for G columns."""
     if static.creps.value_features == "policy" or static.features.name == "nystroem":
         return phi_t
     spec = features.FeatureSpec("nystroem", static.features.n_context_dims, **creps.VALUE_NYSTROEM)
     params = features.init(spec, jax.random.key(0), s_t.dtype)
-    extra = jax.vmap(lambda s: features.apply(spec, params, s))(s_t)
-    return jnp.concatenate([phi_t, extra[:, 1:]], axis=1)
+    extra = jax.vmap(lambda s: features.apply(spec, params, s))(s_t)[:, 1:]
+    n_columns = phi_t.shape[1] + extra.shape[1]
+    dtype = s_t.dtype
+    room = n_columns * jnp.exp(jnp.asarray(epsilon, dtype) + creps.VALUE_MARGIN)
+    enough = jnp.sum(mask).astype(dtype) >= room
+    return jnp.concatenate([phi_t, jnp.where(enough, extra, 0.0)], axis=1)
 
 
 def reps_update(
@@ -102,7 +112,7 @@ def reps_update(
     c = hyper.creps
     sol, info = creps.solve_dual(
         r_t,
-        value_features(static, s_t, phi_t),
+        value_features(static, s_t, phi_t, mask, c.epsilon),
         mask,
         c.epsilon,
         c.eta_min,
