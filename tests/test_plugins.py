@@ -141,3 +141,19 @@ def test_a_changed_default_is_hashed_where_a_file_leaves_it_to_the_default(tmp_p
     assert hashing.changed_defaults(files["new"]) == relative
     h = {k: hashing._config_hash(e, "creps", 50) for k, e in files.items()}
     assert len(set(h.values())) == 3
+
+
+def test_register_adds_a_method_and_a_selection_and_refuses_bad_names(monkeypatch):
+    """The public ``register`` (for modules outside jcps) does what the fixture's lines do."""
+    monkeypatch.setattr(methods, "REGISTRY", dict(methods.REGISTRY))
+    monkeypatch.setattr(selection, "REGISTRY", dict(selection.REGISTRY))
+    methods.register("decayed_creps", "tests.plugins.decayed_creps", "dC")
+    selection.register("stratified", "tests.plugins.stratified")
+    assert methods.get("decayed_creps").__name__ == "tests.plugins.decayed_creps"
+    assert selection.get("stratified").__name__ == "tests.plugins.stratified"
+    assert methods.REGISTRY["decayed_creps"][1] == "dC"
+    assert selection.REGISTRY["stratified"][1] == "stratified"  # the name as its label
+    for register in (methods.register, selection.register):
+        for bad in ("a+b", "2fast", "my method"):
+            with pytest.raises(ValueError, match=repr(bad).replace("+", r"\+")):
+                register(bad, "tests.plugins.stratified")
