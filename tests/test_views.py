@@ -165,6 +165,8 @@ def test_summary_of_a_folder(folder, tmp_path):
     assert pair["p_value"] is not None and "out of reach" in pair["note"]
     text = md.read_text()
     assert "| aC-REPS, ε = 1 | 2 |" in text and "Wilcoxon signed-rank" in text
+    # a fresh sweep records its solvers' code: the summary says it is the code here
+    assert "solver code as recorded" in f["provenance"]
 
 
 def test_paired_test_and_holm():

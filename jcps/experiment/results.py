@@ -58,6 +58,7 @@ from jcps.experiment.protocol import (  # noqa: F401  (re-exported)
     summarise,
 )
 from jcps.experiment.provenance import (  # noqa: F401  (re-exported)
+    code_note,
     commit_note,
     provenance,
     provenance_line,

@@ -192,8 +192,8 @@ def provenance(view: Folder) -> str:
     p = results.provenance(view.manifest)
     parts = [str(p["dtype"]), ", ".join(p["devices"]) or "no configuration yet"]
     parts += [", ".join(f"{k} {v}" for k, v in p["versions"].items())]
-    parts += ["solvers " + "; ".join(p["solvers"]), results.commit_note(p)]
-    parts += [results.written_note(p) or ""]
+    parts += ["solvers " + "; ".join(p["solvers"]), results.code_note(p.get("solver_code"))]
+    parts += [results.commit_note(p), results.written_note(p) or ""]
     if p["stale"]:
         parts.append(f"STALE (older solvers): {', '.join(p['stale'])}")
     return "; ".join(x for x in parts if x)
