@@ -13,7 +13,10 @@ The experiment file names this module's factory, with its keyword arguments in
     [experiment]
     env = "examples.reaching.task:make_task"
 
-    jcps sweep examples/reaching/reaching.toml --profile quick --out results/reaching
+    jcps sweep examples/reaching/reaching.toml --profile quick --out build/reaching
+    jcps plot build/reaching && jcps report build/reaching
+
+(``build/`` is ignored by git; without ``--out`` a sweep writes ``results/<name>``.)
 """
 
 from __future__ import annotations
