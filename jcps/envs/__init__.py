@@ -99,15 +99,7 @@ def check_env(name: str, env) -> Env:
             f"environment {name!r} returned a {type(env).__name__}, not a jcps.envs.base.Env"
         )
     arrays = {}
-    for field in (
-        "context_low",
-        "context_high",
-        "action_low",
-        "action_high",
-        "initial_mean",
-        "test_contexts",
-        "test_optimum",
-    ):
+    for field in ARRAY_FIELDS:
         value = np.asarray(getattr(env, field), dtype=float)
         if not np.all(np.isfinite(value)):
             raise ValueError(f"environment {name!r}: {field} has non-finite values")
@@ -139,7 +131,71 @@ def check_env(name: str, env) -> Env:
         )
     if not callable(env.reward_fn):
         raise ValueError(f"environment {name!r}: reward_fn is not callable")
+    _check_reward(name, env.reward_fn, M[0], N[0])
     return env
+
+
+def _check_reward(name: str, reward_fn, M: int, N: int) -> None:
+    """``reward_fn(s [M], θ [N])`` must trace to one float, checked on abstract arrays
+    (``jax.eval_shape``: nothing is computed)."""
+    import jax
+    import jax.numpy as jnp
+
+    dtype = jnp.result_type(float)
+    args = (jax.ShapeDtypeStruct((M,), dtype), jax.ShapeDtypeStruct((N,), dtype))
+    try:
+        out = jax.eval_shape(reward_fn, *args)
+    except Exception as e:  # the user's code: any error it raises
+        raise ValueError(
+            f"environment {name!r}: reward_fn(s, theta) must be a JAX function of one "
+            f"context [{M}] and one parameter vector [{N}] (it is traced and vmapped); "
+            f"calling it on abstract arrays raised {type(e).__name__}: {e}"
+        ) from e
+    shape, kind = getattr(out, "shape", None), getattr(out, "dtype", None)
+    if shape != () or kind is None or not jnp.issubdtype(kind, jnp.floating):
+        got = f"{kind}{list(shape)}" if shape is not None else type(out).__name__
+        raise ValueError(
+            f"environment {name!r}: reward_fn(s [{M}], theta [{N}]) must return one "
+            f"float (a scalar), got {got}"
+        )
+
+
+ARRAY_FIELDS = (
+    "context_low",
+    "context_high",
+    "action_low",
+    "action_high",
+    "initial_mean",
+    "test_contexts",
+    "test_optimum",
+)
+
+
+def digest(name: str, **kwargs) -> str:
+    """What a user's environment computes, as a SHA-256 (16 hex digits): its arrays and
+    its reward's traced program (``jax.make_jaxpr`` at JAX's default float: the equations
+    and the constants it closes over). Part of the configuration hash of a sweep of a
+    ``module:function`` environment, so that ``--resume`` recomputes a configuration
+    after the task's code or data changed (a new JAX version may trace the same code
+    otherwise and so recompute too)."""
+    import hashlib
+
+    import jax
+    import jax.numpy as jnp
+
+    env = make(name, **kwargs)
+    h = hashlib.sha256()
+    for field in ARRAY_FIELDS:
+        value = np.ascontiguousarray(np.asarray(getattr(env, field), dtype=np.float64))
+        h.update(f"{field}{value.shape}".encode() + value.tobytes())
+    dtype = jnp.result_type(float)  # as the contract check traces it
+    zeros = (jnp.zeros(env.n_context_dims, dtype), jnp.zeros(env.n_action_dims, dtype))
+    closed = jax.make_jaxpr(env.reward_fn)(*zeros)
+    h.update(str(closed.jaxpr).encode())
+    for const in closed.consts:
+        value = np.asarray(const)
+        h.update(f"{value.dtype}{value.shape}".encode() + np.ascontiguousarray(value).tobytes())
+    return h.hexdigest()[:16]
 
 
 def dims(name: str, **kwargs) -> tuple[int, int]:
@@ -170,6 +226,7 @@ __all__ = [
     "Env",
     "check_env",
     "context_dims",
+    "digest",
     "dims",
     "factory",
     "is_factory_name",

@@ -10,6 +10,7 @@ stored file of that configuration stale.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -98,7 +99,9 @@ def _config_hash(
     amplify; single-device hashes predate this key).
 
     ``sw=None`` gives the hash from before the switches were recorded (hash scheme
-    1), which ``hash_status`` still accepts where they resolve as they did then."""
+    1), which ``hash_status`` still accepts where they resolve as they did then. A
+    user's ``module:function`` environment adds its ``envs.digest``."""
+    from jcps import envs
     from jcps.engine import runner
 
     payload = exp.resolved() | {"method": method, "update_every": update_every}
@@ -117,10 +120,21 @@ def _config_hash(
         payload["n_devices"] = n_devices
     if sw is not None:
         payload["switches"] = sw
+    if envs.is_factory_name(exp.env):  # a user's task: its code and data too
+        payload["env_digest"] = _env_digest(exp.env, json.dumps(exp.env_kwargs, sort_keys=True))
     payload.pop("profile")
     payload.pop("paper_scale")
     payload.pop("chosen_at")
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=64)
+def _env_digest(name: str, kwargs_json: str) -> str:
+    """``envs.digest`` once per (environment, arguments) and process: a sweep hashes
+    each of its configurations, and a user's factory may be slow to build."""
+    from jcps import envs
+
+    return envs.digest(name, **json.loads(kwargs_json))
 
 
 def config_hash(exp: config.Experiment, method: str, ue: int, n_dev: int, backend: str) -> str:
