@@ -110,3 +110,25 @@ def test_the_digest_follows_the_tasks_code_and_data(tmp_path, monkeypatch):
     )
     assert len(set(digests)) == 3
     sys.modules.pop("my_digest_task", None)
+
+
+def test_a_misspelt_module_beside_its_package_is_named(tmp_path, monkeypatch):
+    from jcps.experiment import config
+
+    (tmp_path / "my_pkg_tasks").mkdir()
+    (tmp_path / "my_pkg_tasks" / "__init__.py").write_text("")
+    (tmp_path / "my_pkg_tasks" / "task.py").write_text(
+        "from tests.test_env_contract import make_env\ndef make():\n    return make_env()\n"
+    )
+    toml = tmp_path / "mine.toml"
+    text = '[experiment]\nname = "mine"\nenv = "my_pkg_tasks.tsk:make"\nn_runs = 1\n'
+    rest = 'n_episodes = 100\nmethods = ["creps"]\n[features]\nname = "quadratic"\n'
+    toml.write_text(text + rest + "[grid]\nupdate_every = [50]\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    try:
+        with pytest.raises(config.ConfigError, match=r"No module named 'my_pkg_tasks.tsk'"):
+            config.load(toml)
+    finally:
+        for name in ("my_pkg_tasks", "my_pkg_tasks.task"):
+            sys.modules.pop(name, None)

@@ -308,11 +308,16 @@ def _importable_from(data: dict, path: Path) -> None:
     except (ImportError, ValueError):
         pass
     relative = Path(*module.split("."))
-    for folder in (Path.cwd(), *path.resolve().parents):
-        if (folder / relative).with_suffix(".py").exists() or (folder / relative).is_dir():
-            if str(folder) not in sys.path:
-                sys.path.append(str(folder))
-            return
+    top = Path(module.split(".")[0])
+    folders = (Path.cwd(), *path.resolve().parents)
+    # the module itself, else its top-level package (so that a misspelt module's error
+    # names the module, "No module named 'tasks.tsk'", not its existing package)
+    for found in (relative, top):
+        for folder in folders:
+            if (folder / found).with_suffix(".py").exists() or (folder / found).is_dir():
+                if str(folder) not in sys.path:
+                    sys.path.append(str(folder))
+                return
 
 
 def parse(
