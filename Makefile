@@ -21,9 +21,12 @@ $(STAMP): pyproject.toml
 
 # make test: lint and every test but the slow tier (pytest -m slow: learning runs,
 # process boundaries, oracle recomputations); make test-slow: that tier; make test-all:
-# both in one pytest run. CI (.ci/run) runs make test and make test-slow. PYTEST_ARGS
-# passes options to pytest, e.g. make test PYTEST_ARGS=--durations=50.
-PYTEST := JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q $(PYTEST_ARGS)
+# both in one pytest run. CI (.ci/run) runs make test and make test-slow. The tests run
+# in TEST_WORKERS processes (pytest-xdist; auto: one per core; 0: in this process), a
+# test file in one process (its module fixtures built once). PYTEST_ARGS passes options
+# to pytest, e.g. make test PYTEST_ARGS=--durations=50.
+TEST_WORKERS ?= auto
+PYTEST := JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 test: $(STAMP)
 	$(BIN)/ruff format --check . && $(BIN)/ruff check . && $(PYTEST) -m "not slow"

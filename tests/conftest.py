@@ -8,6 +8,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+# Where a persistent compilation cache is set (make test sets .jax_cache), every
+# compilation goes into it, not only those over JAX's default 1 s: most of the suite's
+# time is many small compilations, which a warm cache then loads instead.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 # MuJoCo picks its OpenGL backend when first imported (test_arm.py imports it at
 # collection): choose EGL now, where the user has not, so that test_render.py renders.
