@@ -336,12 +336,17 @@ def test_catapult_sweep_draws_fig3(tmp_path):
 
 
 @pytest.mark.slow
-def test_sharded_over_four_host_devices_equals_one_device(tiny, tiny_sweep, tmp_path):
+def test_sharded_over_four_host_devices_equals_one_device(tiny, tmp_path):
     """The batch of runs sharded over 4 forced CPU devices gives the same arrays."""
     import os
     import subprocess
 
-    one = tiny_sweep
+    # The paper's value baseline: with the default one (13 features) the runs' batched
+    # LAPACK SVDs on 4 CPU devices at once deadlock in jaxlib 0.10.2's shared thread
+    # pool (the warning below says so); the sharding is what is tested here.
+    text = tiny.read_text().replace("[hyper]", '[algorithm]\nvalue_features = "policy"\n\n[hyper]')
+    tiny.write_text(text)
+    one = sweep.run_experiment(config.load(tiny), tmp_path / "one", progress=False)
     env = os.environ | {
         "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
         "JAX_PLATFORMS": "cpu",

@@ -346,8 +346,10 @@ def _warn_cpu_devices(platform: str, n_local: int) -> None:
         warnings.warn(
             f"{n_local} CPU devices in this process (--xla_force_host_platform_device_count?): "
             "with jaxlib 0.10.2 the runs' bench-sized programs were seen to hang when they "
-            "ran on two CPU devices at once (docs/decisions.md, 'Speed'; other versions "
-            f"untried, this is {jaxlib.__version__}); one CPU device is the safe setting",
+            "ran on two CPU devices at once, and so does a tiny sweep over 4 with the "
+            "default value_features (batched LAPACK calls wait for one shared thread pool; "
+            "docs/decisions.md, 'Speed'; other versions untried, this is "
+            f"{jaxlib.__version__}); one CPU device is the safe setting",
             stacklevel=3,
         )
 
