@@ -369,3 +369,42 @@ def test_the_unreadable_error_survives_a_worker_process(catapult):
     back = pickle.loads(pickle.dumps(err.value))
     assert str(back) == str(err.value) and back.reason == err.value.reason
     assert back.path == catapult / CUT
+
+
+def _pick_stability_loop(curves, chosen_at, n_outer, n_inner, seed=0, floor=1e-12):
+    """The bootstrap of the selection protocol as a plain loop over ``select``: the
+    reference for the vectorised ``pick_stability``."""
+    rng = np.random.default_rng(seed)
+    pick = results.select(curves, chosen_at, rng=np.random.default_rng(seed), floor=floor)["pick"]
+    R, wins = curves[0][0].shape[0], 0
+    for _ in range(n_outer):
+        idx = rng.integers(0, R, R)
+        sub = [(e[idx], ep) for e, ep in curves]
+        wins += results.select(sub, chosen_at, n_inner, rng, floor)["pick"] == pick
+    return wins / n_outer
+
+
+def test_pick_stability_equals_the_loop_over_select():
+    """Close configurations (the pick moves between replicates), ties in the medians
+    (a shared floor) and a chosen_at between evaluations."""
+    rng = np.random.default_rng(3)
+    ep = np.arange(16) * 50
+    base = np.exp(-ep / 300.0)
+    curves = [(base * rng.lognormal(0.0, 0.4, (9, 16)) * (1 + 0.05 * i), ep) for i in range(4)]
+    curves.append((np.full((9, 16), 1e-12), ep))  # at the floor: medians tie exactly
+    for chosen_at, floor in ((425, 1e-12), (750, 1e-3)):
+        got = results.pick_stability(curves, chosen_at, 40, 30, seed=5, floor=floor)
+        assert got == _pick_stability_loop(curves, chosen_at, 40, 30, seed=5, floor=floor)
+        got = results.pick_stability(curves[:4], chosen_at, 40, 30, seed=5, floor=floor)
+        want = _pick_stability_loop(curves[:4], chosen_at, 40, 30, seed=5, floor=floor)
+        assert got == want and 0.0 < got < 1.0  # the pick does move
+
+
+def test_log_auc_of_many_rows_is_log_auc_of_each():
+    from jcps.experiment.protocol import _log_auc_rows
+
+    rng = np.random.default_rng(1)
+    for T in (1, 2, 17, 301):
+        curves, ep = rng.lognormal(0, 2, (20, T)), np.arange(T) * 50
+        want = [results.log_auc(c[None, :], ep, int(ep[-1]), 1e-12) for c in curves]
+        np.testing.assert_array_equal(_log_auc_rows(curves, ep, 1e-12), want)

@@ -107,19 +107,52 @@ def pick_stability(
     it picks on all runs (a bootstrap over runs of the whole protocol); NaN where no
     configuration is finite (nothing is picked). A configuration with a non-finite
     error is left out of every replicate too, not only of those that draw its broken
-    run (it is no candidate: ``select``); the pick is the same without it."""
+    run (it is no candidate: ``select``); the pick is the same without it.
+
+    The replicates are ``select`` on ``e[idx]``, drawn from one generator in the
+    order a loop over them would draw (each replicate's runs, then its inner
+    resample), and computed all at once: the medians per slice are the same numbers
+    (``tests/test_adversarial_results.py`` compares with the loop)."""
     curves = [(e, ep) for e, ep in curves if np.isfinite(e).all()]
     if not curves:
         return float("nan")
     rng = np.random.default_rng(seed)
     pick = select(curves, chosen_at, rng=np.random.default_rng(seed), floor=floor)["pick"]
     R = curves[0][0].shape[0]
-    wins = 0
+    idx, inner = [], []
     for _ in range(n_outer):
-        idx = rng.integers(0, R, R)
-        sub = [(e[idx], ep) for e, ep in curves]
-        wins += select(sub, chosen_at, n_inner, rng, floor)["pick"] == pick
-    return wins / n_outer
+        idx.append(rng.integers(0, R, R))
+        inner.append(rng.integers(0, R, (n_inner, R)))
+    idx, inner = np.stack(idx), np.stack(inner)  # [B, R], [B, n_inner, R]
+    stats = [_replicate_stats(e, ep, idx, inner, chosen_at, floor) for e, ep in curves]
+    median, ci_low, ci_high, auc = (np.stack(x) for x in zip(*stats, strict=True))  # [C, B]
+    best = np.argmin(median, axis=0)
+    tied = ci_low <= ci_high[best, np.arange(n_outer)]
+    picks = np.argmin(np.where(tied, auc, np.inf), axis=0)
+    return int(np.sum(picks == pick)) / n_outer
+
+
+def _replicate_stats(err, episodes, idx, inner, chosen_at: int, floor: float):
+    """One configuration's ``select`` statistics in every replicate: the median at
+    ``chosen_at``, its bootstrap CI and ``log_auc``, each [B]."""
+    at = np.maximum(err[idx, chosen_index(episodes, chosen_at)], floor)  # [B, R]
+    median = np.median(at, axis=1)
+    boot = np.median(np.take_along_axis(at[:, None, :], inner, axis=2), axis=2)  # [B, I]
+    ci_low, ci_high = np.percentile(boot, [2.5, 97.5], axis=1)
+    i = chosen_index(episodes, chosen_at)
+    curve = np.median(err[idx, : i + 1], axis=1)  # [B, i + 1]: each replicate's median curve
+    return median, ci_low, ci_high, _log_auc_rows(curve, episodes[: i + 1], floor)
+
+
+def _log_auc_rows(curves: np.ndarray, episodes: np.ndarray, floor: float) -> np.ndarray:
+    """``log_auc`` of each row of ``curves`` [B, T] (median curves up to chosen_at),
+    with its operations in its order: the same numbers row by row."""
+    y = np.log10(np.maximum(curves, floor))
+    ep = episodes.astype(float)
+    if len(ep) < 2:
+        return y[:, 0].copy()
+    terms = np.ascontiguousarray((y[:, 1:] + y[:, :-1]) * np.diff(ep))
+    return np.sum(terms, axis=1) / 2 / (ep[-1] - ep[0])
 
 
 def config_rows(manifest: dict, runs: dict):
