@@ -287,6 +287,7 @@ def test_an_unwritable_out_folder_is_an_error_before_compiling(tmp_path):
         sw.check_writable(blocker / "results")
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_resume_recomputes_a_corrupted_file_and_rebuilds_a_lost_manifest(tmp_path):
     out = sweep(tmp_path, tmp_path / "r")
     good = results.load_npz(out / "creps__ue50.npz")["test_error"]

@@ -271,6 +271,7 @@ def test_the_estimate_is_within_a_small_factor_of_the_stored_sweeps_plans():
     assert len(ratios) > 50 and 1 / 2 < min(ratios) and max(ratios) < 5, (min(ratios), max(ratios))
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_the_estimate_is_within_a_small_factor_of_xlas_plan(tmp_path):
     """The one test that compiles: PUBSVE, the SVR and the Nyström features in a run."""
     import jax

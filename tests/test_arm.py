@@ -105,6 +105,7 @@ def test_host_callback_path_equals_mjx(mjx_throws):
         arm.make(simulator="bullet")
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_vmap_over_throws_equals_a_loop(mjx_throws):
     """The vmapped MJX rollout (the sweeps' path) equals the sequential lax.map."""
     pos, vel = jax.jit(jax.vmap(arm.release_state))(jnp.asarray(WEIGHTS))

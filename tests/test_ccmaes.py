@@ -165,6 +165,7 @@ def test_learns_on_rastrigin():
     assert not np.any(np.asarray(m.method.update_failed))
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_accmaes_variants_reach_the_rastrigin_optimum_too():
     env = envs.make("rastrigin")
     for method in ("accmaes", "accmaes_draw"):

@@ -124,6 +124,7 @@ def test_box_mass_is_the_kernels_integral_over_the_box(s):
     np.testing.assert_allclose(got, mass(s) / mass(0.5), rtol=1e-9)
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_a_run_stays_in_the_box_and_vmap_equals_the_loop():
     env = envs.make("catapult", n_test=11)
     static = schema.make_static(

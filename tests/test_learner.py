@@ -59,10 +59,10 @@ def drive(learner, n_updates):
     [
         ("creps", "uniform"),
         ("acreps", "uniform"),
-        ("creps", "active"),
+        pytest.param("creps", "active", marks=pytest.mark.slow),  # compile-heavy: CI's slow tier
         ("ccmaes", "uniform"),
-        ("accmaes", "uniform"),
-        ("creps", "continuous"),
+        pytest.param("accmaes", "uniform", marks=pytest.mark.slow),
+        pytest.param("creps", "continuous", marks=pytest.mark.slow),
     ],
 )
 def test_ask_tell_equals_the_batched_runner(method, selection):

@@ -45,6 +45,7 @@ def test_unregistered_names_are_refused(tmp_path):
         config.load(path)
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_a_new_method_and_selection_run_through_the_sweep(registered, tmp_path):
     path = tmp_path / "plugins.toml"
     path.write_text(TOML)

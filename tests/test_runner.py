@@ -85,6 +85,7 @@ def test_learns_on_rastrigin():
     assert np.all(np.abs(np.asarray(m.method.kl) - 1.0) < 1e-6)
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_acreps_learns_and_reports_its_models():
     static = schema.make_static(
         FeatureSpec("quadratic", 1),
@@ -175,9 +176,9 @@ def test_float32_run_is_finite():
 @pytest.mark.parametrize(
     ("selection", "intrinsic"),
     [
-        ("round_robin", "monotonic_progress"),
-        ("active", "monotonic_progress"),
-        ("active", "best_reward"),
+        pytest.param("round_robin", "monotonic_progress", marks=pytest.mark.slow),
+        ("active", "monotonic_progress"),  # the paper's; the others in CI's slow tier
+        pytest.param("active", "best_reward", marks=pytest.mark.slow),
     ],
 )
 def test_context_selection_runs_episode_by_episode(selection, intrinsic):

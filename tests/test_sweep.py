@@ -254,6 +254,7 @@ def test_scheme_1_files_resume_and_verify(tiny, tiny_sweep, tmp_path):
     assert hashes["xla"] == sweep.config_hash(exp_a, "acreps", 50, 1, "cpu")  # the default
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_chunked_sweep_equals_one_call(tiny, tiny_sweep, tmp_path):
     # max_batch = 5 over 2 x 3 runs: two chunks and 4 padded runs (more than R = 3).
     one = tiny_sweep
@@ -265,6 +266,7 @@ def test_chunked_sweep_equals_one_call(tiny, tiny_sweep, tmp_path):
             np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_experiments_started_together_equal_one_at_a_time(tiny, tiny_sweep, tmp_path):
     """Two experiments compiling in one shared pool (as ``jcps.paper.reproduce`` starts
     them) give the arrays of each run on its own."""
@@ -320,6 +322,7 @@ epsilon = [1.0]
 """
 
 
+@pytest.mark.slow  # compile-heavy: CI's slow tier (make test-slow)
 def test_catapult_sweep_draws_fig3(tmp_path):
     path = tmp_path / "catapult.toml"
     path.write_text(CATAPULT)
