@@ -242,11 +242,15 @@ def run_candidates(args) -> int:
         print(f"{task:10s} {method:7s} {name:12s} best {row['best']:.3g} → final "
               f"{row['final']:.3g} (x{row['ratio']:.2f}) [{took:.0f} s]", flush=True)  # fmt: skip
     out = {"runs": args.runs, "episodes": episodes, "rows": rows, "provenance": _provenance()}
-    folder = Path(args.out)
+    return _write(out, Path(args.out), "defaults_candidates", _candidates_figure)
+
+
+def _write(out: dict, folder: Path, stem: str, figure) -> int:
+    """``folder/stem.json`` and the figure ``folder/stem.png`` drawn from it."""
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "defaults_candidates.json").write_text(json.dumps(out, indent=1) + "\n")
-    _candidates_figure(out, folder / "defaults_candidates.png")
-    print(f"wrote {folder / 'defaults_candidates.json'} and defaults_candidates.png")
+    (folder / f"{stem}.json").write_text(json.dumps(out, indent=1) + "\n")
+    figure(out, folder / f"{stem}.png")
+    print(f"wrote {folder / stem}.json and {stem}.png")
     return 0
 
 
@@ -327,12 +331,7 @@ def main(argv=None) -> int:
         out["epsilon"][f"{name} creps"] = _rows(EPSILONS, med)
         _print(f"{name} creps", "ε", out["epsilon"][f"{name} creps"], t0)
     out["provenance"] = _provenance()
-    folder = Path(args.out)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "defaults_study.json").write_text(json.dumps(out, indent=1) + "\n")
-    _figure(out, folder / "defaults_study.png")
-    print(f"wrote {folder / 'defaults_study.json'} and defaults_study.png")
-    return 0
+    return _write(out, Path(args.out), "defaults_study", _figure)
 
 
 def _print(what: str, symbol: str, rows: dict, t0: float) -> None:

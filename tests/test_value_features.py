@@ -101,7 +101,7 @@ def test_too_few_samples_for_epsilon_drop_the_extra_features():
             creps.value_features(static, jnp.asarray(s[:, None]), phi, mask, epsilon)
         )
         assert phi_v.shape == (50, 13) and np.any(phi_v[:, 3:] != 0) == used
-        # 50 · (0.5 + 0.5 → e¹) ≥ 13 · e: enough; masking 35 samples leaves too few
+        # ε = 0.5 needs 13 · e^(0.5 + 0.5) ≈ 35 samples: 50 are enough, 15 are not
         few = mask.at[:35].set(False)
         phi_few = creps.value_features(static, jnp.asarray(s[:, None]), phi, few, epsilon)
         assert not np.any(np.asarray(phi_few)[:, 3:])

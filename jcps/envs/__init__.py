@@ -90,6 +90,18 @@ def make(name: str, **kwargs) -> Env:
     return env
 
 
+# The Env fields that are arrays (checked, and hashed by ``digest``)
+ARRAY_FIELDS = (
+    "context_low",
+    "context_high",
+    "action_low",
+    "action_high",
+    "initial_mean",
+    "test_contexts",
+    "test_optimum",
+)
+
+
 def check_env(name: str, env) -> Env:
     """Raise ValueError unless ``env`` keeps the ``Env`` contract: an ``Env`` with
     1-D boxes of matching lengths (low < high), an initial mean of N values, test
@@ -158,17 +170,6 @@ def _check_reward(name: str, reward_fn, M: int, N: int) -> None:
             f"environment {name!r}: reward_fn(s [{M}], theta [{N}]) must return one "
             f"float (a scalar), got {got}"
         )
-
-
-ARRAY_FIELDS = (
-    "context_low",
-    "context_high",
-    "action_low",
-    "action_high",
-    "initial_mean",
-    "test_contexts",
-    "test_optimum",
-)
 
 
 def digest(name: str, **kwargs) -> str:

@@ -312,7 +312,7 @@ def _importable_from(data: dict, path: Path) -> None:
     folders = (Path.cwd(), *path.resolve().parents)
     # the module itself, else its top-level package (so that a misspelt module's error
     # names the module, "No module named 'tasks.tsk'", not its existing package)
-    for found in (relative, top):
+    for found in dict.fromkeys((relative, top)):
         for folder in folders:
             if (folder / found).with_suffix(".py").exists() or (folder / found).is_dir():
                 if str(folder) not in sys.path:

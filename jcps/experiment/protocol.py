@@ -135,11 +135,11 @@ def pick_stability(
 def _replicate_stats(err, episodes, idx, inner, chosen_at: int, floor: float):
     """One configuration's ``select`` statistics in every replicate: the median at
     ``chosen_at``, its bootstrap CI and ``log_auc``, each [B]."""
-    at = np.maximum(err[idx, chosen_index(episodes, chosen_at)], floor)  # [B, R]
+    i = chosen_index(episodes, chosen_at)
+    at = np.maximum(err[idx, i], floor)  # [B, R]
     median = np.median(at, axis=1)
     boot = np.median(np.take_along_axis(at[:, None, :], inner, axis=2), axis=2)  # [B, I]
     ci_low, ci_high = np.percentile(boot, [2.5, 97.5], axis=1)
-    i = chosen_index(episodes, chosen_at)
     curve = np.median(err[idx, : i + 1], axis=1)  # [B, i + 1]: each replicate's median curve
     return median, ci_low, ci_high, _log_auc_rows(curve, episodes[: i + 1], floor)
 
