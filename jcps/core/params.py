@@ -123,6 +123,9 @@ class Hyper:
     def __setattr__(self, name, value):
         raise AttributeError("Hyper is immutable: use _replace")
 
+    def __reduce__(self):  # pickled by its groups (a compile worker's inputs)
+        return Hyper, (self._groups,)
+
     @property
     def groups(self) -> tuple[str, ...]:
         return tuple(self._groups)

@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jcps.experiment import config, results, sweep_cli
+from jcps.experiment import compiling, config, results, sweep_cli
 from jcps.experiment import live as live_stream
 
 # What a sweep records and resumes by (the code, the machine, the configuration hash)
@@ -302,39 +302,35 @@ def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: in
     return todo
 
 
+def make_env(exp: config.Experiment, sw: dict):
+    """The experiment's environment, with the numerical switches resolved for this
+    backend (``sw``; PUBSVE's implementation is the runner's, not the environment's)."""
+    from jcps import envs
+
+    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
+    return envs.make(exp.env, **(exp.env_kwargs | env_switches))
+
+
 def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int, stream) -> Callable:
     """``compile_config(method, ue, name) -> (static, compiled, seconds)`` (thread-safe);
-    with a ``live.Stream``, the runs hand every step's statistics to it."""
+    with a ``live.Stream``, the runs hand every step's statistics to it. On
+    accelerators each configuration compiles in a worker process
+    (``jcps.experiment.compiling``), else in the calling thread."""
     import jax
-    from jax.sharding import PartitionSpec
 
-    from jcps.engine import runner
+    in_workers = compiling.use_processes(jax.default_backend(), n_dev, stream is not None)
 
     def compile_config(method, ue, name):
         static = exp.static(method, ue, sw)
-        tap = stream.tap_for(name) if stream is not None else None
-        run_one = runner.make_run(static, env, tap=tap)
-
-        def run_kept(hyper, key_data):  # only what is saved leaves
-            state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
-            return state.method.policy, metrics
-
-        batched = jax.vmap(run_kept)
-        if n_dev > 1:  # each device runs its own runs: nothing for the partitioner to guess
-            # (a Pallas kernel, such as PUBSVE's SOR on GPUs, has no partitioning rule)
-            batched = jax.shard_map(
-                batched,
-                mesh=mesh,
-                in_specs=PartitionSpec("runs"),
-                out_specs=PartitionSpec("runs"),
-                check_vma=False,
+        done = compiling.compile_in_worker(exp, method, ue, sw, first_chunk) if in_workers else None
+        if done is not None:
+            compiled, seconds = done
+        else:
+            tap = stream.tap_for(name) if stream is not None else None
+            compiled, seconds = compiling.compile_here(
+                exp, env, static, tap, first_chunk, mesh, n_dev
             )
-        t = time.perf_counter()
-        # x64 is thread-local: a float64 experiment compiles in float64 without turning
-        # the other experiments of the process (``jcps.paper.reproduce``) into float64.
-        with jax.enable_x64(exp.dtype == "float64"):
-            compiled = jax.jit(batched).lower(*first_chunk).compile()
-        return static, compiled, time.perf_counter() - t
+        return static, compiled, seconds
 
     return compile_config
 
@@ -372,8 +368,6 @@ def start_experiment(
     import jax
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    from jcps import envs
-
     out = Path(out)
     if jax.process_index() == 0:  # one process writes (several may share the folder)
         check_writable(out)
@@ -384,8 +378,7 @@ def start_experiment(
         out.mkdir(parents=True, exist_ok=True)
     backend = jax.default_backend()
     sw = switches(exp, backend)
-    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
-    env = envs.make(exp.env, **(exp.env_kwargs | env_switches))
+    env = make_env(exp, sw)
     devices = jax.devices()
     n_dev = len(devices)
     n_local = len(jax.local_devices())  # one CPU device per process (distributed) is fine
