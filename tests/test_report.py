@@ -598,3 +598,62 @@ def test_fig5_rows_read_the_scaled_runs_beside_the_root(tmp_path):
     assert (
         "Primary data: catapult_active's 20 runs (no power/catapult_active_3000" in own[0]["rule"]
     )
+
+
+def test_precomputed_parts_give_the_same_report(tmp_path):
+    """The parts a worker computes (``report.parts``) and the report built from them:
+    the same Markdown and data as a report that computes every part itself."""
+    catapult_like(tmp_path, {100: [-0.3, 0.0], 200: [0.3, -0.3]})
+    rng = np.random.default_rng(4)
+    write_folder(
+        tmp_path / "rastrigin", "rastrigin", ["creps", "acreps"], [100, 200], [1.0, 2.0],
+        lambda m, ue, j: rng.uniform(size=(30, 11)),
+    )  # fmt: skip
+    manifest = results.load_json(tmp_path / "rastrigin" / "manifest.json")
+    manifest["config"]["hyper"] = {"ridge": 1e-6}
+    results.save_json(tmp_path / "rastrigin" / "manifest.json", manifest)
+    direct = report.build(tmp_path)
+    assert any(c["id"].startswith("fig2") for c in direct["claims"])
+    parts = report.parts(tmp_path, ("fig2",)) | report.parts(tmp_path, ("fig3",))
+    assert set(parts) == set(report.PARTS)
+    assert report.markdown(report.build(tmp_path, precomputed=parts)) == report.markdown(direct)
+    assert report.build(tmp_path, precomputed=parts)["claims"] == direct["claims"]
+    with pytest.raises(ValueError, match=r"precomputed parts \['fig9'\] are not parts"):
+        report.build(tmp_path, precomputed={"fig9": []})
+
+
+def test_reproduce_computes_a_report_part_once_its_folder_is_final(tmp_path):
+    """Each part goes to the worker processes when the folder it reads is final: at
+    once where this invocation does not run it, else after it; a failed part is left
+    to the report, which computes it again."""
+    from jcps.paper import reproduce
+
+    class Job:
+        def __init__(self, part, fail):
+            self.part, self.fail = part, fail
+
+        def result(self):
+            if self.fail:
+                raise RuntimeError("worker died")
+            return {self.part: [self.part]}
+
+    class Drawing:
+        def __init__(self):
+            self.submitted = []
+
+        def submit(self, fn, root, names):
+            assert fn is report.parts and root == tmp_path
+            self.submitted.append(names[0])
+            return Job(names[0], fail=names[0] == "fig3")
+
+    drawing = Drawing()
+    parts = reproduce._ReportParts(drawing, tmp_path, {"catapult", "arm"}, enabled=True)
+    assert drawing.submitted == ["fig2"]  # rastrigin is not run now: at once
+    parts.finished("arm")
+    assert drawing.submitted == ["fig2"]
+    parts.finished("catapult")
+    assert drawing.submitted == ["fig2", "fig3"]
+    parts.finished("catapult")
+    assert drawing.submitted == ["fig2", "fig3"]  # once
+    assert parts.results() == {"fig2": ["fig2"]}  # fig3 failed: build computes it
+    assert reproduce._ReportParts(Drawing(), tmp_path, set(), enabled=False).results() == {}

@@ -114,6 +114,7 @@ __all__ = [
     "NOT_TESTED",
     "PAPER_BEST",
     "PARTLY",
+    "PARTS",
     "REGIONS",
     "REPRODUCED",
     "Experiment",
@@ -143,6 +144,7 @@ __all__ = [
     "markdown",
     "marks",
     "not_tested",
+    "parts",
     "region_errors",
     "replicate_marks",
     "ridge_study_rows",
@@ -157,12 +159,40 @@ __all__ = [
 # --- the report as data ---------------------------------------------------------------
 
 
-def build(root: Path, studies: Path | None = None) -> dict:
-    """Every claim, table and provenance of one results root, as plain data."""
-    root = Path(root)
+# The report's parts that read one experiment folder each (and a study of it), with
+# that folder: ``jcps.paper.reproduce`` computes them in a worker process as soon as
+# the folder is final, while later experiments run, and hands them to ``build``.
+PARTS = {"fig2": "rastrigin", "fig3": "catapult"}
+
+
+def _studies(root: Path, studies: Path | None) -> Path | None:
     if studies is None and (root / "studies").is_dir():
-        studies = root / "studies"
-    claims = fig1_claims(root) + fig2_claims(root, studies) + fig3_claims(root, studies)
+        return root / "studies"
+    return studies
+
+
+def parts(root: Path, names: tuple[str, ...], studies: Path | None = None) -> dict:
+    """{part: claims} of ``PARTS`` (a worker's job; ``build(precomputed=...)`` reads it)."""
+    root = Path(root)
+    studies = _studies(root, studies)
+    fns = {"fig2": fig2_claims, "fig3": fig3_claims}
+    return {name: fns[name](root, studies) for name in names}
+
+
+def build(root: Path, studies: Path | None = None, precomputed: dict | None = None) -> dict:
+    """Every claim, table and provenance of one results root, as plain data.
+
+    ``precomputed``: {part: claims} computed earlier by ``parts`` for this root and
+    studies folder, from the folders as they are now (else the report would mix
+    states); parts not in it are computed here."""
+    root = Path(root)
+    studies = _studies(root, studies)
+    done = dict(precomputed or {})
+    unknown = set(done) - set(PARTS)
+    if unknown:
+        raise ValueError(f"precomputed parts {sorted(unknown)} are not parts of the report")
+    done |= parts(root, tuple(n for n in PARTS if n not in done), studies)
+    claims = fig1_claims(root) + done["fig2"] + done["fig3"]
     claims += fig4_claims(root) + fig5_claims(root, studies)
     claims += report_outlook.claims(root) + report_selection.claims(root)
     family = apply_family(claims)
@@ -566,10 +596,13 @@ def _md_studies(t: dict) -> list[str]:
 # --- writing and the command ----------------------------------------------------------
 
 
-def write(root: Path, studies: Path | None = None) -> tuple[Path, Path]:
-    """Build the report of ``root`` and write ``report.md`` and ``report.json`` there."""
+def write(
+    root: Path, studies: Path | None = None, precomputed: dict | None = None
+) -> tuple[Path, Path]:
+    """Build the report of ``root`` and write ``report.md`` and ``report.json`` there
+    (``precomputed``: as ``build``'s)."""
     root = Path(root)
-    rep = build(root, studies)
+    rep = build(root, studies, precomputed)
     results.save_json(root / "report.json", rep)
     results.atomic_write_bytes(root / "report.md", markdown(rep).encode())
     return root / "report.md", root / "report.json"

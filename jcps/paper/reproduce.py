@@ -57,6 +57,10 @@ class _FigureJobs:
         self.done.add(folder)
         self._submit_ready()
 
+    def submit(self, fn, *args):
+        """Another job for the worker processes (a part of the report)."""
+        return self.pool.submit(fn, *args)
+
     def cancel(self) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
@@ -69,6 +73,35 @@ class _FigureJobs:
             return [p for i in sorted(self.jobs) for p in self.jobs[i].result()]
         finally:
             self.pool.shutdown()
+
+
+class _ReportParts:
+    """``report.PARTS`` computed in ``_FigureJobs``' worker processes, each once its
+    folder is final (at once where this invocation does not run it)."""
+
+    def __init__(self, drawing: _FigureJobs, root: Path, running: set[str], enabled: bool):
+        self.drawing, self.root, self.running = drawing, root, set(running)
+        self.todo = dict(report.PARTS) if enabled else {}
+        self.jobs: dict[str, object] = {}
+        self.finished(None)
+
+    def finished(self, folder: str | None) -> None:
+        self.running.discard(folder)
+        for part, read in list(self.todo.items()):
+            if read not in self.running:
+                self.jobs[part] = self.drawing.submit(report.parts, self.root, (part,))
+                del self.todo[part]
+
+    def results(self) -> dict:
+        """{part: claims} of the jobs that succeeded; a failed part is left to
+        ``report.build``, which computes it again (and raises its error there)."""
+        out = {}
+        for job in self.jobs.values():
+            try:
+                out |= job.result()
+            except Exception:  # computed again by report.build
+                pass
+        return out
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -138,6 +171,10 @@ def main(argv: list[str] | None = None) -> int:
     toy = (illustrations.write_on_cpu, (root / "pubsve_toy",))
     drawing = _FigureJobs(root, running, compute={"pubsve_toy": toy})
     timing = {"set_up_s": time.perf_counter() - t0, "experiments_s": {}}
+    # The report's parts that read one folder each, computed in the worker processes
+    # once that folder is final, while later experiments run; not where studies run
+    # now (the parts read them too).
+    parts = _ReportParts(drawing, root, running, enabled=not args.studies)
     try:
         for exp, finish, out in zip(exps, finishers, outs, strict=True):
             t = time.perf_counter()
@@ -147,17 +184,19 @@ def main(argv: list[str] | None = None) -> int:
             if out == root / "arm":  # Fig. 4(a)'s learned throws
                 illustrations.write_arm_throws(out)
             drawing.finished(str(out.relative_to(root)))
+            parts.finished(str(out.relative_to(root)))
     except BaseException:
         drawing.cancel()
         raise
     finally:  # after a failure, drop the compilations not yet started
         pool.shutdown(wait=False, cancel_futures=True)
     t = time.perf_counter()
+    precomputed = parts.results()
     made = drawing.wait()
     timing["figures_s"] = time.perf_counter() - t  # what was left after the last experiment
     print(f"total {time.perf_counter() - t0:.1f} s; figures:", *made, sep="\n  ")
     t = time.perf_counter()
-    md, _ = report.write(root)
+    md, _ = report.write(root, precomputed=precomputed)
     timing["report_s"] = time.perf_counter() - t
     timing["wall_s"] = time.perf_counter() - t0
     # What this invocation took, for benchmarks.table (finished configurations that
