@@ -1,6 +1,7 @@
 """The reproduction report: verdict rules on planted differences, its statistics
 recomputed independently from the committed arrays, and no JAX."""
 
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -616,6 +617,8 @@ def test_precomputed_parts_give_the_same_report(tmp_path):
     assert any(c["id"].startswith("fig2") for c in direct["claims"])
     parts = report.parts(tmp_path, ("fig2",)) | report.parts(tmp_path, ("fig3",))
     assert set(parts) == set(report.PARTS)
+    # as they come back from a worker process: pickled (no closure in a claim)
+    parts = pickle.loads(pickle.dumps(parts))
     assert report.markdown(report.build(tmp_path, precomputed=parts)) == report.markdown(direct)
     assert report.build(tmp_path, precomputed=parts)["claims"] == direct["claims"]
     with pytest.raises(ValueError, match=r"precomputed parts \['fig9'\] are not parts"):

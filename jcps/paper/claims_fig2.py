@@ -4,6 +4,7 @@ authors' library's; ``divergence_table`` is the report's table of diverging runs
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -125,11 +126,14 @@ def same_claim(exp: Experiment, words: str) -> dict:
         effect=e,
         sensitivity=sens,
         tests={"difference": e["p"], "equivalence": e["p_equivalence"], "share": opt["p"]},
-        decide=lambda t: verdict_same_optimum(
-            t["equivalence"], t["difference"], t["share"], opt["p"]
-        ),
+        decide=functools.partial(_decide_same_optimum, p_share=opt["p"]),
     )
     return row | {"at_optimum": opt}
+
+
+def _decide_same_optimum(t: dict, p_share):
+    # a module-level function (with functools.partial): claims travel between processes
+    return verdict_same_optimum(t["equivalence"], t["difference"], t["share"], p_share)
 
 
 def divergence_table(exp: Experiment) -> list[dict]:

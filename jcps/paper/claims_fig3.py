@@ -4,6 +4,7 @@ best configuration has no stalling runs (Fig. 3(c))."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -157,7 +158,12 @@ def stall_claim(exp: Experiment) -> dict:
         verdict_stall.__doc__ + FAMILY,
         pairs=R,
         tests={"McNemar": p},
-        decide=lambda t: verdict_stall(n_c, n_a, t["McNemar"]),
+        decide=functools.partial(_decide_stall, n_c=n_c, n_a=n_a),
         no_effect="a count of stalled runs (paired yes/no outcomes): the McNemar test of "
         "the discordant pairs enters the family, no location shift to estimate",
     )
+
+
+def _decide_stall(t: dict, n_c, n_a):
+    # a module-level function (with functools.partial): claims travel between processes
+    return verdict_stall(n_c, n_a, t["McNemar"])

@@ -4,6 +4,8 @@ of the selection protocol (``best_claims``)."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from jcps.experiment import names, results
@@ -102,8 +104,13 @@ def faster_claim(exp: Experiment, figure: str, key: str, paper: str, boot: bool)
         effect=e,
         sensitivity=sens,
         tests={"difference": e["p"], "small gain": e["p_small_gain"]},
-        decide=lambda t: verdict_better(t["difference"], e["estimate"], frac, t["small gain"]),
+        decide=functools.partial(_decide_better, estimate=e["estimate"], frac=frac),
     )
+
+
+def _decide_better(t: dict, estimate, frac):
+    # a module-level function (with functools.partial): claims travel between processes
+    return verdict_better(t["difference"], estimate, frac, t["small gain"])
 
 
 def best_words(env: str, method: str) -> str:
