@@ -36,6 +36,15 @@ import numpy as np
 SETTING = "JCPS_COMPILE_PROCESSES"
 
 
+def make_env(exp, sw: dict):
+    """The experiment's environment, with the numerical switches resolved for this
+    backend (``sw``; PUBSVE's implementation is the runner's, not the environment's)."""
+    from jcps import envs
+
+    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
+    return envs.make(exp.env, **(exp.env_kwargs | env_switches))
+
+
 def program(exp, env, static, tap, mesh, n_dev: int):
     """The configuration's batched program (not jitted): every run of a chunk at
     once, sharded over the devices where there are several; only what the results
@@ -210,13 +219,17 @@ def _worker(job: dict) -> tuple[bytes, float]:
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     from jcps import methods, selection
-    from jcps.experiment import sweep
 
+    if jax.default_backend() == "cpu":
+        # A CPU executable that the persistent cache gave back serializes without some
+        # of its functions (jaxlib 0.10.2: "Function ... not found" when the sweep runs
+        # it), so a CPU worker compiles afresh.
+        jax.config.update("jax_enable_compilation_cache", False)
     t = time.perf_counter()
     methods.REGISTRY.update(job["methods"])
     selection.REGISTRY.update(job["selections"])
     exp, sw = job["exp"], job["sw"]
-    env = sweep.make_env(exp, sw)
+    env = make_env(exp, sw)
     static = exp.static(job["method"], job["ue"], sw)
     mesh = Mesh(np.array(jax.devices()[:1]), ("runs",))
     sharding = NamedSharding(mesh, PartitionSpec("runs"))

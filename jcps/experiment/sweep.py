@@ -302,15 +302,6 @@ def _todo(exp, out: Path, manifest: dict, earlier: dict, resume: bool, n_dev: in
     return todo
 
 
-def make_env(exp: config.Experiment, sw: dict):
-    """The experiment's environment, with the numerical switches resolved for this
-    backend (``sw``; PUBSVE's implementation is the runner's, not the environment's)."""
-    from jcps import envs
-
-    env_switches = {k: v for k, v in sw.items() if k != "pubsve_impl"}
-    return envs.make(exp.env, **(exp.env_kwargs | env_switches))
-
-
 def _compiler(exp, env, sw: dict, first_chunk, mesh, n_dev: int, stream) -> Callable:
     """``compile_config(method, ue, name) -> (static, compiled, seconds)`` (thread-safe);
     with a ``live.Stream``, the runs hand every step's statistics to it. On
@@ -378,7 +369,7 @@ def start_experiment(
         out.mkdir(parents=True, exist_ok=True)
     backend = jax.default_backend()
     sw = switches(exp, backend)
-    env = make_env(exp, sw)
+    env = compiling.make_env(exp, sw)
     devices = jax.devices()
     n_dev = len(devices)
     n_local = len(jax.local_devices())  # one CPU device per process (distributed) is fine

@@ -123,6 +123,22 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _experiments(args, root: Path) -> tuple[list, list[Path]]:
+    """The experiments of the command line and their results folders (ConfigError
+    for the first file that does not parse)."""
+    exps, outs = [], []
+    for name in args.only:
+        exps.append(config.load(Path(args.experiments) / f"{name}.toml", profile=args.profile))
+        outs.append(root / exps[-1].name)
+    if args.studies:
+        for path in sorted((Path(args.experiments) / "studies").glob("*.toml")):
+            exps.append(config.load(path, profile=args.profile))
+            outs.append(root / "studies" / exps[-1].name)
+    if args.pubsve_impl:
+        exps = [e.with_algorithm(pubsve_impl=args.pubsve_impl) for e in exps]
+    return exps, outs
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     root = Path(args.results or f"build/{args.profile}")
@@ -134,28 +150,20 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    exps, outs = [], []
     try:  # validate every file before running any
-        for name in args.only:
-            exps.append(config.load(Path(args.experiments) / f"{name}.toml", profile=args.profile))
-            outs.append(root / exps[-1].name)
-        if args.studies:
-            for path in sorted((Path(args.experiments) / "studies").glob("*.toml")):
-                exps.append(config.load(path, profile=args.profile))
-                outs.append(root / "studies" / exps[-1].name)
+        exps, outs = _experiments(args, root)
     except config.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if args.pubsve_impl:
-        exps = [e.with_algorithm(pubsve_impl=args.pubsve_impl) for e in exps]
     t0 = time.perf_counter()
     # Every experiment's compilations go to one pool up front, so that later
     # experiments compile while earlier ones run (results do not depend on it).
     n_configs = sum(len(e.methods) * len(e.update_every) for e in exps)
     pool = ThreadPoolExecutor(max_workers=sweep.compile_workers(n_configs))
-    # The longest compilations first (the arm's MJX programs: about 100 s each on an
-    # H100 host, the others 12-25 s), so that they overlap the other experiments'
-    # compilations and runs; the experiments still run and report in their order.
+    # The longest compilations first (the arm's MJX programs: 46-53 s each in worker
+    # processes on an H200 host, the others 11-23 s), so that they overlap the other
+    # experiments' compilations and runs; the experiments still run and report in
+    # their order.
     started = {}
     for i in sorted(range(len(exps)), key=lambda i: exps[i].env != "arm"):
         started[i] = sweep.start_experiment(exps[i], outs[i], resume=True, pool=pool)
