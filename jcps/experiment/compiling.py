@@ -1,17 +1,17 @@
 """A sweep's programs, compiled in this process's threads or in worker processes.
 
-Tracing and lowering a configuration's program is Python work that holds the GIL:
-measured on one H200 host, the arm's first configuration traced for 8-11 s, lowered
-for 1 s and compiled for 12-14 s when compiled alone, but its six configurations
-took 63-68 s each when they were compiled in threads beside the Rastrigin's and the
-catapult's, all of them tracing in turn (docs/performance.md). On accelerators,
-each configuration is therefore traced, lowered and compiled in a worker process
-(``python -m jcps.experiment.compiling``: a fresh interpreter, one per configuration,
-as many at once as free cores), which sends back the serialized executable
-(``jax.experimental.serialize_executable``); loading it here took 1.3 s and gave the
-same arrays as the executable compiled here. CPUs keep the threads (the runs share
-the cores with the compilations there, and loading a CPU executable needs LAPACK's
-targets registered first: ``_register_cpu_targets``).
+Tracing and lowering a configuration's program is Python work that holds the GIL.
+Alone in its process on one H200 host, the arm's first configuration traced for
+8-11 s, lowered for 1 s and compiled for 12-14 s; in threads beside the Rastrigin's
+and the catapult's (one H100 host), all of them tracing in turn, each of its six took
+63-68 s (docs/performance.md). On accelerators, each configuration is therefore traced,
+lowered and compiled in a worker process (``python -m jcps.experiment.compiling``: a
+fresh interpreter, one per configuration, as many at once as free cores), which sends
+back the serialized executable (``jax.experimental.serialize_executable``); loading it
+here took 1.3 s and gave the same arrays as the executable compiled here. CPUs keep
+the threads (the runs share the cores with the compilations there; a CPU executable
+loads only once LAPACK's targets are registered, ``_register_cpu_targets``, and a CPU
+worker compiles without the persistent cache, ``_worker``).
 
 ``JCPS_COMPILE_PROCESSES``: ``auto`` (the default: worker processes on accelerators),
 ``1`` (always; sweeps with the live view or over several devices keep threads),
