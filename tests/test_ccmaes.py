@@ -131,10 +131,7 @@ def test_nonfinite_rewards_get_no_weight_and_all_nonfinite_keeps_the_state():
     np.testing.assert_array_equal(np.asarray(kept.C), np.asarray(state.C))
 
 
-@pytest.mark.parametrize(
-    "method",
-    ["ccmaes", pytest.param("accmaes", marks=pytest.mark.slow)],  # CI's slow tier
-)
+@pytest.mark.parametrize("method", ["ccmaes", "accmaes"])
 def test_vmap_equals_the_loop(method):
     env = envs.make("rastrigin")
     static = schema.make_static(

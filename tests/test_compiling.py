@@ -51,7 +51,6 @@ def _same(a: dict, b: dict) -> None:
             np.testing.assert_array_equal(value, b[name][key], err_msg=f"{name}: {key}")
 
 
-@pytest.mark.slow
 def test_a_worker_compiles_the_same_program(tmp_path, monkeypatch):
     """C-REPS compiled in a worker process and loaded here: every array as compiled
     here, bit for bit (the executable, not only its numerics, is the same)."""

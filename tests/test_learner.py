@@ -58,7 +58,7 @@ def drive(learner, n_updates):
     "method,selection",
     [
         ("creps", "uniform"),
-        pytest.param("acreps", "uniform", marks=pytest.mark.slow),
+        ("acreps", "uniform"),
         pytest.param("creps", "active", marks=pytest.mark.slow),  # compile-heavy: CI's slow tier
         ("ccmaes", "uniform"),
         pytest.param("accmaes", "uniform", marks=pytest.mark.slow),

@@ -14,14 +14,7 @@ from jcps.experiment import names
 METHOD_PARTS = ("init", "update", "USES", "State", "Info")
 
 
-@pytest.mark.parametrize(
-    "name",
-    # the aC-CMA-ES variants compile like aC-CMA-ES's vmap test: CI's slow tier
-    [
-        pytest.param(n, marks=pytest.mark.slow) if n.startswith("accmaes") else n
-        for n in methods.NAMES
-    ],
-)
+@pytest.mark.parametrize("name", methods.NAMES)
 def test_method_contract(name):
     """Each method runs inside the runner, keeps its policy valid, reports a flat,
     uniquely named Info and declares its numerics (part of the sweep hash)."""

@@ -23,11 +23,7 @@ SMALL_ACREPS = schema.make_static(
 )
 
 
-@pytest.mark.parametrize(
-    "static",
-    [SMALL, pytest.param(SMALL_ACREPS, marks=pytest.mark.slow)],  # aC-REPS: CI's slow tier
-    ids=["creps", "acreps"],
-)
+@pytest.mark.parametrize("static", [SMALL, SMALL_ACREPS], ids=["creps", "acreps"])
 def test_vmap_equals_loop(static):
     run = runner.make_run(static, ENV)
     keys = jax.random.split(jax.random.key(1), 3)
