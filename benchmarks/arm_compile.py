@@ -38,12 +38,12 @@ ROLLOUT_BATCHES = tuple(
 
 
 def _program(method: str, update_every: int):
-    """The sweep's own program for one arm configuration and its first chunk's inputs."""
+    """The sweep's own program for one arm configuration (``jcps.experiment.compiling``)
+    and its first chunk's inputs."""
     import jax
 
-    from jcps import envs
-    from jcps.engine import runner, schema
-    from jcps.experiment import config, hashing
+    from jcps.engine import schema
+    from jcps.experiment import compiling, config, hashing
 
     # ARM_COMPILE_EPISODES, _RUNS, _BATCHES: a smaller run, to try this script on a CPU.
     episodes = int(os.environ.get("ARM_COMPILE_EPISODES", 0)) or None
@@ -54,14 +54,8 @@ def _program(method: str, update_every: int):
         chosen_at=episodes,
     )
     sw = hashing.switches(exp, jax.default_backend()) | {"simulator": "mjx"}
-    env = envs.make("arm", **sw_env(sw))
+    env = compiling.make_env(exp, sw)
     static = exp.static(method, update_every, sw)
-    run_one = runner.make_run(static, env)
-
-    def run_kept(hyper, key_data):
-        state, metrics = run_one(hyper, jax.random.wrap_key_data(key_data))
-        return state.method.policy, metrics
-
     B = int(os.environ.get("ARM_COMPILE_RUNS", 0)) or min(
         exp.max_batch, exp.n_runs * len(exp.grid_points)
     )
@@ -69,11 +63,7 @@ def _program(method: str, update_every: int):
         lambda x: jax.numpy.full((B,), x, "float32"), schema.make_hyper(epsilon=1.0)
     )
     keys = jax.random.key_data(jax.random.split(jax.random.key(0), B))
-    return jax.jit(jax.vmap(run_kept)), (hyper, keys)
-
-
-def sw_env(sw: dict) -> dict:
-    return {k: v for k, v in sw.items() if k != "pubsve_impl"}
+    return jax.jit(compiling.program(exp, env, static, None, None, 1)), (hyper, keys)
 
 
 def _timed(f, *args):

@@ -658,5 +658,6 @@ def test_reproduce_computes_a_report_part_once_its_folder_is_final(tmp_path):
     assert drawing.submitted == ["fig2", "fig3"]
     parts.finished("catapult")
     assert drawing.submitted == ["fig2", "fig3"]  # once
-    assert parts.results() == {"fig2": ["fig2"]}  # fig3 failed: build computes it
+    with pytest.warns(UserWarning, match="part 'fig3' failed in a worker process.*worker died"):
+        assert parts.results() == {"fig2": ["fig2"]}  # fig3 failed: build computes it
     assert reproduce._ReportParts(Drawing(), tmp_path, set(), enabled=False).results() == {}

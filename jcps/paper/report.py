@@ -162,7 +162,7 @@ __all__ = [
 # The report's parts that read one experiment folder each (and a study of it), with
 # that folder: ``jcps.paper.reproduce`` computes them in a worker process as soon as
 # the folder is final, while later experiments run, and hands them to ``build``.
-PARTS = {"fig2": "rastrigin", "fig3": "catapult"}
+PARTS = {"fig2": ("rastrigin", fig2_claims), "fig3": ("catapult", fig3_claims)}
 
 
 def _studies(root: Path, studies: Path | None) -> Path | None:
@@ -175,8 +175,7 @@ def parts(root: Path, names: tuple[str, ...], studies: Path | None = None) -> di
     """{part: claims} of ``PARTS`` (a worker's job; ``build(precomputed=...)`` reads it)."""
     root = Path(root)
     studies = _studies(root, studies)
-    fns = {"fig2": fig2_claims, "fig3": fig3_claims}
-    return {name: fns[name](root, studies) for name in names}
+    return {name: PARTS[name][1](root, studies) for name in names}
 
 
 def build(root: Path, studies: Path | None = None, precomputed: dict | None = None) -> dict:

@@ -16,6 +16,7 @@ import argparse
 import multiprocessing
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
@@ -81,7 +82,7 @@ class _ReportParts:
 
     def __init__(self, drawing: _FigureJobs, root: Path, running: set[str], enabled: bool):
         self.drawing, self.root, self.running = drawing, root, set(running)
-        self.todo = dict(report.PARTS) if enabled else {}
+        self.todo = {part: folder for part, (folder, _) in report.PARTS.items()} if enabled else {}
         self.jobs: dict[str, object] = {}
         self.finished(None)
 
@@ -93,14 +94,20 @@ class _ReportParts:
                 del self.todo[part]
 
     def results(self) -> dict:
-        """{part: claims} of the jobs that succeeded; a failed part is left to
-        ``report.build``, which computes it again (and raises its error there)."""
+        """{part: claims} of the jobs that succeeded. A failed part is left to
+        ``report.build``, which computes it again (and raises its error there), with a
+        warning that says why: a silent fallback once hid claims that could not be
+        pickled, and with them the whole gain."""
         out = {}
-        for job in self.jobs.values():
+        for part, job in self.jobs.items():
             try:
                 out |= job.result()
-            except Exception:  # computed again by report.build
-                pass
+            except Exception as err:  # computed again by report.build
+                warnings.warn(
+                    f"the report's part {part!r} failed in a worker process "
+                    f"({type(err).__name__}: {err}); the report computes it again",
+                    stacklevel=2,
+                )
         return out
 
 
