@@ -146,8 +146,10 @@ def _jcps_call(
     method: str = "creps",
     env_name: str = "rastrigin",
     context_selection: str = "uniform",
+    value_features: str | None = None,
 ):
-    """The compiled, warmed-up run as a callable; its episodes and compile time."""
+    """The compiled, warmed-up run as a callable; its episodes and compile time.
+    ``value_features``: the C-REPS dual's value baseline (None: jcps's default)."""
     env = envs.make(env_name)
     spec = (
         FeatureSpec("quadratic", 1)
@@ -160,6 +162,7 @@ def _jcps_call(
         update_every=update_every,
         method=method,
         context_selection=context_selection,
+        **({} if value_features is None else {"value_features": value_features}),
     )
     run = jax.jit(jax.vmap(runner.make_run(static, env), in_axes=(None, 0)))
     keys = jax.random.split(jax.random.key(0), n_runs)
@@ -198,8 +201,17 @@ def bench_pair(
     removes little of it."""
     load = os.getloadavg()
     ref_call = _reference_call(ref_episodes, update_every, method, env_name)
-    call, total, t_compile = _jcps_call(n_runs, n_episodes, update_every, method, env_name)
-    ref_t, ours_t = [], []
+    # Like for like: the reference solves the dual on the policy's features (the
+    # paper's value baseline), so jcps's side does too. jcps's default adds Nyström
+    # features where the policy's are not (the Rastrigin's quadratic ones): timed
+    # beside it as "jcps_default", a ratio of unlike work (docs/performance.md).
+    call, total, t_compile = _jcps_call(
+        n_runs, n_episodes, update_every, method, env_name, value_features="policy"
+    )
+    default = None
+    if method in ("creps", "acreps") and env_name == "rastrigin":
+        default = _jcps_call(n_runs, n_episodes, update_every, method, env_name)[0]
+    ref_t, ours_t, default_t = [], [], []
     for i in range(pairs):
         if i % 2:
             ours_t.append(_timed(call))
@@ -207,16 +219,25 @@ def bench_pair(
         else:
             ref_t.append(_timed(ref_call))
             ours_t.append(_timed(call))
+        if default is not None:
+            default_t.append(_timed(default))
     ratios = [(total / b) / (ref_episodes / a) for a, b in zip(ref_t, ours_t, strict=True)]
     ref, ours = _rate(1, ref_episodes, ref_t), _rate(n_runs, total, ours_t, compile_s=t_compile)
-    return {
+    row = {
         "reference": ref,
         "jcps": ours,
+        "value_features": "policy",
         "ratio": float(np.median(ratios)),
         "ratio_of_medians": ours["episodes_per_s"] / ref["episodes_per_s"],
         "pair_ratios": ratios,
         "load_avg": list(load),
     }
+    if default is not None:
+        row["jcps_default"] = _rate(n_runs, total, default_t, value_features="policy+nystroem")
+        row["jcps_default"]["ratio_of_medians"] = (
+            row["jcps_default"]["episodes_per_s"] / ref["episodes_per_s"]
+        )
+    return row
 
 
 def _pairs_text(row: dict) -> str:
@@ -420,7 +441,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\ncontextual Rastrigin, update every {args.update_every}, N_upd = 200, eps = 1; "
         f"reference {args.ref_episodes} episodes; jcps C-REPS {args.episodes}, "
-        f"aC-REPS {args.ref_episodes} episodes a run; C-CMA-ES N = update every, sigma0 = 1"
+        f"aC-REPS {args.ref_episodes} episodes a run; C-CMA-ES N = update every, sigma0 = 1; "
+        "the C-REPS dual's value baseline on the policy's features on both sides"
     )
     print(
         f"{'method':8} {'implementation':40} {'runs':>5} {'s':>8} {'episodes/s':>12} "
@@ -438,6 +460,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{ours['compile_s']:>10.1f}"
         )
         print(f"{method:8} ratio (b)/(a): {row['ratio']:,.0f}x ({_pairs_text(row)})")
+        if "jcps_default" in row:
+            d = row["jcps_default"]
+            print(
+                f"{method:8} jcps's default value baseline (policy + Nyström features, unlike "
+                f"the reference's): {d['episodes_per_s']:,.0f} episodes/s, "
+                f"{d['ratio_of_medians']:,.0f}x the reference"
+            )
     # Active context selection steps the episodes one by one (a lax.scan inside each
     # update); the batched runner evaluates them at once. Same work, same machine.
     selection = {
