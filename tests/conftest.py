@@ -26,3 +26,31 @@ from jcps.core.pubsve import sor_native  # noqa: E402
 
 if sor_native._compiler() is None:
     os.environ["JCPS_NATIVE"] = "0"
+
+# JCPS_TEST_COMPILE_LOG=FILE: each test's tracing, lowering and XLA compilation seconds
+# (JAX's monitoring events), one JSON line per test appended to FILE (every xdist
+# worker appends its own lines): where a cold suite's time goes.
+if os.environ.get("JCPS_TEST_COMPILE_LOG"):
+    import json
+    import time
+
+    import pytest
+    from jax import monitoring
+
+    _compile_seconds: dict[str, float] = {}
+
+    def _record(event: str, seconds: float, **_) -> None:
+        if event.startswith("/jax/core/compile/"):
+            name = event.rsplit("/", 1)[1]
+            _compile_seconds[name] = _compile_seconds.get(name, 0.0) + seconds
+
+    monitoring.register_event_duration_secs_listener(_record)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _compile_seconds.clear()
+        t0 = time.perf_counter()
+        yield
+        row = {"test": item.nodeid, "wall": time.perf_counter() - t0, **_compile_seconds}
+        with open(os.environ["JCPS_TEST_COMPILE_LOG"], "a") as f:
+            f.write(json.dumps(row) + "\n")
