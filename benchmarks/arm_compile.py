@@ -10,6 +10,9 @@ executable serialized (``jax.experimental.serialize_executable``); a second proc
 loads that executable without tracing and checks that its arrays are the same. The
 bare MJX rollout (``jcps.envs.arm.release_state`` vmapped) is timed at several
 batch sizes: the fixed cost of one call and the cost of a throw.
+
+The JSON holds the code, packages and processor of the run (``provenance``) and one
+record per process (``records``: its device, JAX version and times).
 """
 
 from __future__ import annotations
@@ -158,6 +161,14 @@ def main(argv: list[str] | None = None) -> int:
         fn = load_child if args.load else child
         print("RESULT " + json.dumps(fn(args.child, Path(args.exe))), flush=True)
         return 0
+    from jcps.experiment import provenance  # plain Python: no JAX in this process
+
+    # The code, packages and host; each record names its device (the children's JAX).
+    made_by = {
+        "git": provenance.git_provenance(),
+        "versions": provenance.package_versions(),
+        "cpu": provenance.host_cpu(),
+    }
     records = []
     work = Path(tempfile.mkdtemp(prefix="arm_compile_"))
     for v in args.variants:
@@ -180,7 +191,9 @@ def main(argv: list[str] | None = None) -> int:
                 rec["stderr_tail"] = proc.stderr[-1500:]
             print(json.dumps(rec), flush=True)
             records.append(rec)
-            Path(args.out).write_text(json.dumps(records, indent=1))
+            Path(args.out).write_text(
+                json.dumps({"provenance": made_by, "records": records}, indent=1)
+            )
     return 0
 
 

@@ -83,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", help="write the numbers as JSON here")
     args = parser.parse_args(argv)
     with jax.default_matmul_precision("highest"):
-        res = {"device": jax.devices()[0].device_kind, "pubsve": pubsve_stats()}
+        from benchmarks.run import provenance  # the commit, host, processor and versions
+
+        res = {"device": jax.devices()[0].device_kind, **provenance(), "pubsve": pubsve_stats()}
         res["creps_float32"] = creps_stats()
     text = json.dumps(res, indent=2)
     print(text)

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.run import add_pubsve_impl_flag, pubsve_impl, set_pubsve_impl
+from benchmarks.run import add_pubsve_impl_flag, provenance, pubsve_impl, set_pubsve_impl
 
 
 def _time(fn, *args, repeat: int = 5) -> float:
@@ -107,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         "platform": device.platform,
         "runs": args.runs,
         "pubsve_impl": pubsve_impl(),  # of the aC-REPS runner row
+        **provenance(),  # the commit, host, processor and versions
     }
 
     def save():  # after every row: a device call cut short keeps what it measured

@@ -514,6 +514,26 @@ def test_benchmark_json_names_its_code_packages_and_solvers():
     assert p["host"] and p["cpu"] == sweep.host_cpu()
 
 
+def test_timing_files_name_their_code_packages_and_machine():
+    """``run_record``: what ``jcps.paper.reproduce``'s timing file stores beside its times."""
+    import jax
+
+    from jcps.experiment import provenance
+
+    r = provenance.run_record()
+    assert r["git"]["commit"] == sweep.git_provenance()["commit"]
+    assert r["versions"] == sweep.package_versions()
+    d = jax.devices()
+    assert r["device"] == {
+        "platform": d[0].platform,
+        "kind": d[0].device_kind,
+        "count": len(d),
+        "host": r["device"]["host"],
+        "cpu": sweep.host_cpu(),
+    }
+    assert r["device"]["host"]
+
+
 def test_provenance_counts_an_untracked_link_to_a_folder(monkeypatch, tmp_path):
     """An untracked link (a virtual environment linked into a worktree, say) makes the
     tree dirty by its target; reading it as a file used to lose the whole record."""

@@ -179,6 +179,29 @@ def host_cpu() -> str:
 COMPUTED_MANIFEST = "provenance.json"
 
 
+def run_record() -> dict:
+    """What a timing file's numbers come from (``jcps.paper.reproduce``'s, the
+    benchmarks'): the code (``git_provenance``), the packages' versions, and the
+    machine: JAX's devices (platform, kind, count), the host's name and processor.
+    Imports JAX when called."""
+    import socket
+
+    import jax
+
+    devices = jax.devices()
+    return {
+        "git": git_provenance(),
+        "versions": package_versions(),
+        "device": {
+            "platform": devices[0].platform,
+            "kind": devices[0].device_kind,
+            "count": len(devices),
+            "host": socket.gethostname(),
+            "cpu": host_cpu(),
+        },
+    }
+
+
 def computed_manifest(config: dict, solvers: list[str], device: dict) -> dict:
     """The manifest of a result computed outside a sweep (Fig. 1's illustration): the
     same record of code, packages, host and solver code as a sweep's.

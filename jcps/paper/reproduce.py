@@ -20,7 +20,7 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
-from jcps.experiment import config, results, sweep
+from jcps.experiment import config, provenance, results, sweep
 from jcps.paper import figures, illustrations, report
 
 EXPERIMENTS = ("rastrigin", "catapult", "arm", "catapult_active")
@@ -215,7 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     timing["report_s"] = time.perf_counter() - t
     timing["wall_s"] = time.perf_counter() - t0
     # What this invocation took, for benchmarks.table (finished configurations that
-    # --resume skipped cost nothing here: the manifests say which ran).
+    # --resume skipped cost nothing here: the manifests say which ran), and on which
+    # code and machine.
+    timing["provenance"] = provenance.run_record()
     results.save_json(root / "reproduce_timing.json", timing)
     print(f"report: {md}; wall {timing['wall_s']:.1f} s")
     return 0
