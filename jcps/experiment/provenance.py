@@ -184,21 +184,25 @@ def run_record() -> dict:
     benchmarks'): the code (``git_provenance``), the packages' versions, and the
     machine: JAX's devices (platform, kind, count), the host's name and processor.
     Imports JAX when called."""
-    import socket
-
     import jax
 
-    devices = jax.devices()
     return {
         "git": git_provenance(),
         "versions": package_versions(),
-        "device": {
-            "platform": devices[0].platform,
-            "kind": devices[0].device_kind,
-            "count": len(devices),
-            "host": socket.gethostname(),
-            "cpu": host_cpu(),
-        },
+        "device": device_record(jax.devices()),
+    }
+
+
+def device_record(devices, **extra) -> dict:
+    """JAX's ``devices`` as a manifest records them: platform, kind and count, then
+    ``extra`` (a sweep's process count), the host's name and its processor."""
+    return {
+        "platform": devices[0].platform,
+        "kind": devices[0].device_kind,
+        "count": len(devices),
+        **extra,
+        "host": platform.node(),
+        "cpu": host_cpu(),
     }
 
 

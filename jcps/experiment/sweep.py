@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import sys
 import threading
 import time
@@ -48,6 +47,7 @@ from jcps.experiment.hashing import (  # noqa: F401  (re-exported)
 )
 from jcps.experiment.provenance import (  # noqa: F401  (re-exported)
     configuration_code,
+    device_record,
     git_commit,
     git_provenance,
     host_cpu,
@@ -198,14 +198,7 @@ def _new_manifest(exp, env, devices, sw: dict) -> dict:
         # PUBSVE's "xla" loop as jcps.core.pubsve.sor_native's kernel (provenance: the same arrays)
         "pubsve_native": sor_native.enabled(),
         "versions": package_versions(),
-        "device": {
-            "platform": devices[0].platform,
-            "kind": devices[0].device_kind,
-            "count": len(devices),
-            "processes": jax.process_count(),
-            "host": platform.node(),
-            "cpu": host_cpu(),
-        },
+        "device": device_record(devices, processes=jax.process_count()),
         "switches": sw,  # the numerical switches this sweep resolved (hashing.switches)
         # Scalar choices the benchmark resolved itself (the arm's simulator="auto").
         "env_params": {
