@@ -619,8 +619,15 @@ def test_precomputed_parts_give_the_same_report(tmp_path):
     assert set(parts) == set(report.PARTS)
     # as they come back from a worker process: pickled (no closure in a claim)
     parts = pickle.loads(pickle.dumps(parts))
-    assert report.markdown(report.build(tmp_path, precomputed=parts)) == report.markdown(direct)
-    assert report.build(tmp_path, precomputed=parts)["claims"] == direct["claims"]
+
+    def not_again(root, studies):
+        raise AssertionError("a precomputed part was computed again")
+
+    with pytest.MonkeyPatch.context() as mp:  # the parts given are the parts used
+        for name, (folder, _) in report.PARTS.items():
+            mp.setitem(report.PARTS, name, (folder, not_again))
+        assert report.markdown(report.build(tmp_path, precomputed=parts)) == report.markdown(direct)
+        assert report.build(tmp_path, precomputed=parts)["claims"] == direct["claims"]
     with pytest.raises(ValueError, match=r"precomputed parts \['fig9'\] are not parts"):
         report.build(tmp_path, precomputed={"fig9": []})
 

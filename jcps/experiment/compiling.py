@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jcps.core.files import atomic_write_bytes
+
 SETTING = "JCPS_COMPILE_PROCESSES"
 
 
@@ -244,9 +246,7 @@ def main(argv: list[str]) -> int:
     """``python -m jcps.experiment.compiling JOB OUT``: the worker's side."""
     job_path, out_path = (Path(a) for a in argv)
     result = _worker(pickle.loads(job_path.read_bytes()))
-    tmp = out_path.with_suffix(".part")
-    tmp.write_bytes(pickle.dumps(result))
-    tmp.replace(out_path)  # whole or absent
+    atomic_write_bytes(out_path, pickle.dumps(result))  # whole or absent
     return 0
 
 
